@@ -1,0 +1,123 @@
+"""`PoreNetwork`: the pore-unit assembly as plain arrays.
+
+Each pore unit is a tetrahedron of the regular triangulation of the sphere centres (4 sphere
+ids); each throat is a facet shared by two units (2 unit ids, 3 sphere ids). Radii in metres,
+volumes in m^3.
+
+Unit roles (mutually consistent masks):
+  pore_top      units of the non-wetting (air) reservoir at the top face: phase fixed (air)
+  pore_bottom   units of the wetting (water) reservoir at the bottom face: phase fixed (water)
+  pore_internal units counted in the saturation (never top/bottom)
+Units that are neither reservoir nor internal (e.g. touching a lateral wall, or the paper's
+stricter one-layer exclusion) take part in the invasion but are not counted in saturation.
+pore_isolated marks units that no path of open throats (radius > 0) links to any reservoir:
+they keep their initial phase for ever.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class NetworkError(ValueError):
+    """Invalid network data or a triangulation that cannot be built."""
+
+
+ARRAYS_REQUIRED = ("pore_spheres", "pore_volume", "pore_internal", "pore_top", "pore_bottom",
+                   "throat_pores", "throat_spheres", "throat_radius")
+
+
+@dataclass
+class PoreNetwork:
+    pore_spheres: np.ndarray            # (M, 4) int64
+    pore_volume: np.ndarray             # (M,) void volume [m^3]
+    pore_internal: np.ndarray           # (M,) bool, counted in saturation
+    pore_top: np.ndarray                # (M,) bool, air reservoir
+    pore_bottom: np.ndarray             # (M,) bool, water reservoir
+    throat_pores: np.ndarray            # (T, 2) int64
+    throat_spheres: np.ndarray          # (T, 3) int64
+    throat_radius: np.ndarray           # (T,) inscribed-circle radius r_ij [m] (0 = closed)
+    pore_radius: np.ndarray | None = None        # (M,) inscribed-sphere radius r_i [m]
+    throat_radius_msp: np.ndarray | None = None  # (T,) MS-P meniscus radius [m]
+    pore_isolated: np.ndarray | None = None      # (M,) bool
+    pore_centre: np.ndarray | None = None        # (M, 3) a point of each unit [m]
+    throat_centre: np.ndarray | None = None      # (T, 3) [m]
+    throat_area: np.ndarray | None = None        # (T,) void area of the facet [m^2]
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        ints = {"pore_spheres", "throat_pores", "throat_spheres"}
+        bools = {"pore_internal", "pore_top", "pore_bottom", "pore_isolated"}
+        for f in fields(self):
+            if f.name == "metadata":
+                continue
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            dtype = np.int64 if f.name in ints else bool if f.name in bools else np.float64
+            setattr(self, f.name, np.ascontiguousarray(v, dtype=dtype))
+        m, t = self.n_pores, self.n_throats
+        if self.pore_spheres.shape != (m, 4) or self.throat_pores.shape != (t, 2):
+            raise NetworkError(f"pore_spheres {self.pore_spheres.shape} / throat_pores "
+                               f"{self.throat_pores.shape}: expected (M, 4) / (T, 2)")
+        for name in ("pore_volume", "pore_internal", "pore_top", "pore_bottom"):
+            if getattr(self, name).shape != (m,):
+                raise NetworkError(f"{name}: shape {getattr(self, name).shape}, expected ({m},)")
+        if self.throat_radius.shape != (t,):
+            raise NetworkError(f"throat_radius: shape {self.throat_radius.shape}, expected ({t},)")
+        if t and (self.throat_pores.min() < 0 or self.throat_pores.max() >= m):
+            raise NetworkError("throat_pores: unit index out of range")
+        if np.any(self.pore_top & self.pore_bottom):
+            raise NetworkError("a unit is both top and bottom reservoir")
+        if np.any(self.pore_internal & (self.pore_top | self.pore_bottom)):
+            raise NetworkError("a reservoir unit is marked internal")
+
+    @property
+    def n_pores(self) -> int:
+        return int(self.pore_volume.shape[0])
+
+    @property
+    def n_throats(self) -> int:
+        return int(self.throat_radius.shape[0])
+
+    def require(self, name: str) -> np.ndarray:
+        """The optional array `name`, or a clear error saying how to get it."""
+        v = getattr(self, name)
+        if v is None:
+            raise NetworkError(f"network has no {name}: build it with "
+                               f"build_network(..., {name}=True)")
+        return v
+
+    # ---------------------------------------------------------------------- npz
+    def save(self, path: str | os.PathLike) -> Path:
+        """Save as .npz (array names as the attributes; metadata as JSON text)."""
+        import json
+
+        from .._atomic import _default, atomic_path
+
+        path = Path(path)
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)
+                  if f.name != "metadata" and getattr(self, f.name) is not None}
+        arrays["metadata_json"] = np.array(json.dumps(self.metadata, default=_default))
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> PoreNetwork:
+        import json
+
+        with np.load(path, allow_pickle=False) as z:
+            names = {f.name for f in fields(cls)}
+            kw = {k: z[k] for k in z.files if k in names}
+            missing = [k for k in ARRAYS_REQUIRED if k not in kw]
+            if missing:
+                raise NetworkError(f"{path}: not a granpore network (missing {missing})")
+            meta = json.loads(str(z["metadata_json"])) if "metadata_json" in z.files else {}
+        return cls(**kw, metadata=meta)
