@@ -1,0 +1,337 @@
+"""`run_scene`: scene -> packing -> network -> invasion processes -> Van Genuchten fits.
+
+Each stage runs only when the scene needs its output, and its output is cached under the hash
+of exactly the inputs it depends on (`Scene.stage_hash`) plus the granpore and LAMMPS versions:
+
+  packing   seed, material, packing section; skipped when `packing.file` is given (then keyed
+            by the file content)
+  network   packing key + network section + which optional geometry is needed: pore-body
+            radii r_i only when a process other than primary drainage is asked; MS-P throat
+            radii only for presets that use them
+  invasion  network key + preset, processes, protocol, Pc steps. The surface tension is not in
+            the key: gamma only rescales Pc, so a cached curve is rescaled to the scene's gamma.
+  fit       always recomputed (milliseconds).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._atomic import atomic_path, write_json
+from .cache import StageCache, stage_key
+from .scene import Scene, resolve_path
+
+log = logging.getLogger("granpore")
+
+DRAINAGE_KINDS = ("primary_drainage", "main_drainage")
+IMBIBITION_KINDS = ("primary_imbibition", "main_imbibition")
+
+
+@dataclass
+class SceneResult:
+    """What `run_scene` produced; `paths` lists the files written to the output folder."""
+
+    scene: Scene
+    packing: Any = None
+    network: Any = None
+    curves: dict[str, Any] = field(default_factory=dict)
+    fits: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    cached: dict[str, bool] = field(default_factory=dict)
+    paths: dict[str, Path] = field(default_factory=dict)
+
+    def summary_rows(self) -> list[dict[str, Any]]:
+        rows = []
+        for proc, fit in self.fits.items():
+            d = fit.to_dict()
+            d["process"] = proc
+            rows.append(d)
+        return rows
+
+
+# ----------------------------------------------------------------------- what is needed
+def needs_pore_radius(processes: list[str]) -> bool:
+    """Every process but primary drainage needs r_i (imbibition, or a main drainage that
+    starts from an imbibition)."""
+    return any(p != "primary_drainage" for p in processes)
+
+
+def needs_msp(scene: Scene) -> bool:
+    from .invasion import PRESETS
+
+    conv = PRESETS[scene.invasion["preset"]]
+    return "msp" in (getattr(conv, "drainage_throat", ""), getattr(conv, "imbibition_throat", ""))\
+        or scene.network["throat_model"] == "msp"
+
+
+def stage_keys(scene: Scene) -> dict[str, str]:
+    """Cache keys of every stage of this scene."""
+    procs = scene.invasion["processes"]
+    keys = {"packing": stage_key("packing", scene.stage_hash("packing"))}
+    keys["network"] = stage_key("network", scene.stage_hash("network"),
+                                pore_radius=needs_pore_radius(procs), msp=needs_msp(scene))
+    keys["invasion"] = stage_key("invasion", scene.stage_hash("invasion"),
+                                 network=keys["network"])
+    return keys
+
+
+def plan(scene: Scene, cache: StageCache | None = None) -> list[dict[str, str]]:
+    """The stages `run_scene` would run, and which of them are cached. Runs nothing."""
+    cache = cache or StageCache()
+    keys = stage_keys(scene)
+    rows = []
+    if scene.packing["file"] is not None:
+        rows.append({"stage": "packing", "status": "skip",
+                     "why": f"read from {scene.packing['file']} (no DEM)"})
+    else:
+        rows.append({"stage": "packing", "status": "cached" if cache.has("packing",
+                     keys["packing"]) else "run",
+                     "why": f"LAMMPS, {scene.packing['n_particles']} particles to porosity "
+                            f"{scene.packing['porosity']} "
+                            f"({scene.packing['porosity_definition']})"})
+    procs = scene.invasion["processes"]
+    geo = ["throat radii", "volumes"] + (["pore radii"] if needs_pore_radius(procs) else []) \
+        + (["MS-P radii"] if needs_msp(scene) else [])
+    rows.append({"stage": "network", "status": "cached" if cache.has("network", keys["network"])
+                 else "run", "why": ", ".join(geo)})
+    rows.append({"stage": "invasion", "status": "cached" if cache.has("invasion",
+                 keys["invasion"]) else "run",
+                 "why": f"{', '.join(_expanded(procs))} ({scene.invasion['protocol']}, "
+                        f"preset {scene.invasion['preset']})"})
+    rows.append({"stage": "fit", "status": "run", "why": "Van Genuchten per process"})
+    return rows
+
+
+def _expanded(procs: list[str]) -> list[str]:
+    """Processes to compute: main curves need their primary of the other kind first."""
+    out = []
+    for p in procs:
+        pre = {"main_drainage": "primary_imbibition", "main_imbibition": "primary_drainage"}.get(p)
+        if pre and pre not in out:
+            out.append(pre)
+        if p not in out:
+            out.append(p)
+    return out
+
+
+# ----------------------------------------------------------------------------- stages
+def get_packing(scene: Scene, cache: StageCache, progress: Callable | None = None):
+    from .packing.io import read_dump, read_packing, write_dump
+
+    if scene.packing["file"] is not None:
+        return read_packing(resolve_path(scene, scene.packing["file"])), False
+
+    def compute():
+        from .packing.lammps_driver import make_packing
+
+        return make_packing(scene, progress=progress)
+
+    def save(pk, d: Path):
+        write_dump(pk, d / "packing.dump")
+        write_json(d / "packing.json", pk.metadata)
+
+    key = stage_keys(scene)["packing"]
+    hit = cache.has("packing", key)
+    return cache.get_or_run("packing", key, compute, save,
+                            lambda d: read_dump(d / "packing.dump")), hit
+
+
+def get_network(scene: Scene, packing, cache: StageCache):
+    from .network.build import build_network
+    from .network.core import PoreNetwork
+
+    procs = scene.invasion["processes"]
+
+    def compute():
+        return build_network(packing, pore_radius=needs_pore_radius(procs), msp=needs_msp(scene),
+                             saturation_region=scene.network["saturation_region"])
+
+    key = stage_keys(scene)["network"]
+    if scene.packing["file"] is not None:  # key the network by the file content too
+        key = stage_key("network", scene.stage_hash("network"), file=True,
+                        pore_radius=needs_pore_radius(procs), msp=needs_msp(scene))
+    hit = cache.has("network", key)
+    net = cache.get_or_run("network", key, compute,
+                           lambda n, d: n.save(d / "network.npz"),
+                           lambda d: PoreNetwork.load(d / "network.npz"))
+    return net, hit
+
+
+def get_curves(scene: Scene, network, cache: StageCache, network_key: str | None = None):
+    from .invasion import run_processes
+
+    inv = scene.invasion
+    gamma = inv["surface_tension"]
+
+    def compute():
+        return run_processes(network, _expanded(inv["processes"]), gamma=gamma,
+                             preset=inv["preset"], protocol=inv["protocol"],
+                             pc_steps=inv["pc_steps"])
+
+    key = stage_key("invasion", scene.stage_hash("invasion"), network=network_key
+                    or stage_keys(scene)["network"])
+    hit = cache.has("invasion", key)
+    curves = cache.get_or_run("invasion", key, compute, _save_curves, _load_curves)
+    curves = {p: (c if np.isclose(c.gamma, gamma, rtol=1e-15) else c.rescaled(gamma))
+              for p, c in curves.items()}
+    return curves, hit
+
+
+def _save_curves(curves: dict, d: Path) -> None:
+    import json
+
+    for proc, c in curves.items():
+        arrays, scalars = {}, {}
+        for f in dataclasses.fields(c):
+            v = getattr(c, f.name)
+            if isinstance(v, np.ndarray):
+                arrays[f.name] = v
+            else:
+                scalars[f.name] = v
+        arrays["_scalars"] = np.array(json.dumps(scalars, default=_json_default))
+        with atomic_path(d / f"{proc}.npz") as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+    with atomic_path(d / "processes.json") as tmp:
+        tmp.write_text(json.dumps(list(curves)))
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+def _load_curves(d: Path) -> dict:
+    import json
+
+    from .invasion import Curve
+
+    out = {}
+    for proc in json.loads((d / "processes.json").read_text()):
+        with np.load(d / f"{proc}.npz", allow_pickle=False) as z:
+            kw = {k: z[k] for k in z.files if k != "_scalars"}
+            kw.update(json.loads(str(z["_scalars"])))
+        out[proc] = Curve(**kw)
+    return out
+
+
+def fit_curves(scene: Scene, curves: dict) -> dict:
+    from .vangenuchten import FitError, fit_van_genuchten
+
+    fits = {}
+    for proc in scene.invasion["processes"]:
+        try:
+            fits[proc] = fit_van_genuchten(curves[proc], endpoints=scene.fit["endpoints"],
+                                           sampling=scene.fit["sampling"],
+                                           pc_steps=scene.invasion["pc_steps"], process=proc)
+        except FitError as exc:
+            log.warning("%s: no Van Genuchten fit: %s", proc, exc)
+    return fits
+
+
+# ----------------------------------------------------------------------------- driver
+def run_scene(scene: Scene | str | Path, out_dir: str | Path | None = None, *,
+              cache: StageCache | bool | None = None,
+              progress: Callable[[dict], None] | None = None, figure: bool = True) -> SceneResult:
+    """Run a scene end to end; write curves, fits and a figure to `out_dir` if given.
+
+    cache: a StageCache, True/None for the default one, False to recompute everything.
+    progress: called with DEM progress dicts (see make_packing) and {"stage": name}.
+    """
+    from .scene import load_scene
+
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if cache is False:
+        cache = StageCache(enabled=False)
+    elif cache is None or cache is True:
+        cache = StageCache()
+    res = SceneResult(scene)
+    say = progress or (lambda d: None)
+
+    t = time.perf_counter()
+    say({"stage": "packing"})
+    res.packing, res.cached["packing"] = get_packing(scene, cache, progress)
+    res.timings["packing_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    say({"stage": "network"})
+    res.network, res.cached["network"] = get_network(scene, res.packing, cache)
+    res.timings["network_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    say({"stage": "invasion"})
+    res.curves, res.cached["invasion"] = get_curves(scene, res.network, cache)
+    res.timings["invasion_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    res.fits = fit_curves(scene, res.curves)
+    res.timings["fit_s"] = time.perf_counter() - t
+
+    if out_dir is not None:
+        write_outputs(res, Path(out_dir), figure=figure)
+    return res
+
+
+def write_outputs(res: SceneResult, out: Path, figure: bool = True) -> None:
+    """Curves as CSV (pc_pa,saturation), fits.json, the packing and network, pcs.png."""
+    from .packing.io import write_dump
+
+    out.mkdir(parents=True, exist_ok=True)
+    scene = res.scene
+    asked = scene.invasion["processes"]
+    if scene.packing["file"] is None:
+        res.paths["packing"] = write_dump(res.packing, out / "packing.dump")
+        write_json(out / "packing.json", res.packing.metadata)
+    res.paths["network"] = res.network.save(out / "network.npz")
+    (out / "curves").mkdir(exist_ok=True)
+    _save_curves(res.curves, out / "curves")  # full Curve objects (phase per unit, ...)
+    for proc in asked:
+        res.paths[proc] = _write_curve_csv(res.curves[proc], out / f"{proc}.csv")
+    for kind, names in (("drainage", DRAINAGE_KINDS), ("imbibition", IMBIBITION_KINDS)):
+        mine = [p for p in asked if p in names]
+        if mine:  # drainage.csv / imbibition.csv: the main curve if both are asked
+            res.paths[kind] = _write_curve_csv(res.curves[mine[-1]], out / f"{kind}.csv")
+    fits = {p: f.to_dict() for p, f in res.fits.items()}
+    write_json(out / "fits.json", {"scene": scene.name, "scene_hash": scene.hash(),
+                                   "surface_tension": scene.invasion["surface_tension"],
+                                   "preset": scene.invasion["preset"], "fits": fits,
+                                   "network": _jsonable(res.network.metadata),
+                                   "timings": res.timings})
+    res.paths["fits"] = out / "fits.json"
+    with atomic_path(out / "scene.toml") as tmp:
+        tmp.write_text(scene.to_toml())
+    if figure:
+        from .plots import plot_curves
+
+        res.paths["figure"] = plot_curves(res.curves, res.fits, out / "pcs.png",
+                                          title=scene.name, processes=asked)
+
+
+def _write_curve_csv(curve, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        curve.to_csv(tmp)
+    return path
+
+
+def _jsonable(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, np.ndarray):
+            if v.size <= 16:
+                out[k] = v.tolist()
+        elif isinstance(v, np.generic):
+            out[k] = v.item()
+        elif isinstance(v, dict):
+            out[k] = _jsonable(v)
+        elif isinstance(v, str | int | float | bool | list) or v is None:
+            out[k] = v
+    return out

@@ -1,0 +1,63 @@
+"""Figures: Pc-S curves with their Van Genuchten fits; collapse plots (P* = alpha Pc vs S_e)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ._atomic import atomic_path
+
+COLOURS = {"primary_drainage": "#c0392b", "main_drainage": "#e67e22",
+           "primary_imbibition": "#2471a3", "main_imbibition": "#17a589"}
+
+
+def _pyplot():
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "cairo"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_curves(curves: dict, fits: dict, path: str | Path, title: str = "",
+                processes: list[str] | None = None) -> Path:
+    """Saturation (x) vs capillary pressure (y, log axis): simulated event curves as steps,
+    Van Genuchten fits as dashed lines. Saved atomically as PNG; returns the path."""
+    from .vangenuchten import van_genuchten
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.5), dpi=130)
+    procs = processes or list(curves)
+    pcs = []
+    for proc in procs:
+        c = curves[proc]
+        col = COLOURS.get(proc, None)
+        ok = np.isfinite(c.pc) & (c.pc > 0)
+        ax.step(c.saturation[ok], c.pc[ok], where="post", color=col, lw=1.4,
+                label=proc.replace("_", " "))
+        pcs.append(c.pc[ok])
+        fit = fits.get(proc)
+        if fit is not None:
+            lo, hi = np.nanmin(c.pc[ok]), np.nanmax(c.pc[ok])
+            p = np.geomspace(lo / 1.5, hi * 1.5, 300)
+            ax.plot(van_genuchten(p, fit.alpha, fit.n, fit.s_r, fit.s_max), p, "--", color=col,
+                    lw=1.0, label=f"VG fit: α={fit.alpha:.3g} 1/Pa, n={fit.n:.3g}")
+    ax.set_yscale("log")
+    ax.set_xlim(0, 1)
+    if pcs:
+        allpc = np.concatenate(pcs)
+        ax.set_ylim(np.min(allpc) / 2, np.max(allpc) * 2)
+    ax.set_xlabel("water saturation S [-]")
+    ax.set_ylabel("capillary pressure $P_c$ [Pa]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path

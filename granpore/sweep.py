@@ -1,0 +1,409 @@
+"""Sweeps: many scenes at once on Dask, into a resumable catalog.
+
+A sweep file (TOML) names a base scene and the axes to vary:
+
+    name = "agm"
+    base = "scenes/agm_phi030_q20.toml"        # relative to the sweep file, or to data/
+    [axes]                                     # full factorial over these dotted keys
+    "packing.porosity" = [0.20, 0.30, 0.40]
+    "material.absorption_ratio" = [5.0, 20.0, 40.0]
+    seed = [1, 2]
+    [linked."packing.pressure"]                # a key that follows another axis: P(phi)
+    on = "packing.porosity"
+    values = [1500.0, 700.0, 150.0]
+    [options]
+    similarity = true     # Q axis by exact Hertz similarity: one DEM + network per
+                          # (everything but Q), curves for every Q by scaling Pc
+    retry_failed = false
+
+Execution: a Dask `LocalCluster` of process workers with one thread each (OMP_NUM_THREADS=1:
+oversubscribed OpenMP threads made LAMMPS ~30x slower here), one worker per core by default, or
+an existing cluster given by its scheduler address. Each scene writes its outputs to
+``OUT/scenes/<scene hash>/`` (built in a temporary folder, then renamed: never half-written).
+
+Catalog: ``OUT/catalog.sqlite``, one row per scene (hash, name, parameters, status, error,
+fits, timings, output folder). SQLite because the driver updates rows one at a time as scenes
+finish, and every update is an atomic, durable transaction: a kill -9 of the whole sweep loses
+at most the scenes that were running, which the same command recomputes. Finished scenes are
+never recomputed; failed ones are recorded with their error (and retried only with
+retry_failed). ``OUT/catalog.parquet`` is rewritten at the end for pandas/Arrow users.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import os
+import shutil
+import sqlite3
+import tempfile
+import time
+import tomllib
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .scene import DATA_DIR, Scene, SceneError, from_dict, load_scene
+
+log = logging.getLogger("granpore.sweep")
+
+Q_KEY = "material.absorption_ratio"
+
+
+class SweepError(SceneError):
+    """Invalid sweep file."""
+
+
+@dataclass
+class Sweep:
+    name: str
+    base: Scene
+    scenes: list[Scene]
+    params: list[dict[str, Any]]
+    similarity: bool = False
+    retry_failed: bool = False
+    path: Path | None = None
+    groups: dict[str, list[int]] = field(default_factory=dict)  # reference hash -> members
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read a sweep file and expand it into validated scenes."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SweepError(f"{path}: no such sweep file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    allowed = {"name", "base", "axes", "linked", "options"}
+    for k in raw:
+        if k not in allowed:
+            raise SweepError(f"{path}: {k}: unknown key, allowed: {', '.join(sorted(allowed))}")
+    if "base" not in raw:
+        raise SweepError(f"{path}: base: missing (the scene file the axes vary)")
+    base_path = Path(raw["base"])
+    for cand in (path.parent / base_path, DATA_DIR / base_path, base_path):
+        if cand.is_file():
+            base_path = cand
+            break
+    else:
+        raise SweepError(f"{path}: base: {raw['base']!r}: no such scene file")
+    base = load_scene(base_path)
+    axes = raw.get("axes", {})
+    if not isinstance(axes, dict) or not axes:
+        raise SweepError(f"{path}: axes: need at least one 'dotted.key = [values]'")
+    for k, v in axes.items():
+        if not isinstance(v, list) or not v:
+            raise SweepError(f"{path}: axes.{k}: {v!r}, allowed: a non-empty list")
+    linked = raw.get("linked", {})
+    for k, spec in linked.items():
+        if not isinstance(spec, dict) or set(spec) != {"on", "values"}:
+            raise SweepError(f"{path}: linked.{k}: needs 'on' (an axis) and 'values'")
+        if spec["on"] not in axes or len(spec["values"]) != len(axes[spec["on"]]):
+            raise SweepError(f"{path}: linked.{k}: 'on' = {spec['on']!r} must be an axis and "
+                             f"'values' as long as it ({len(axes.get(spec['on'], []))})")
+    opts = raw.get("options", {})
+    for k in opts:
+        if k not in ("similarity", "retry_failed"):
+            raise SweepError(f"{path}: options.{k}: unknown, allowed: similarity, retry_failed")
+    keys = list(axes)
+    scenes, params = [], []
+    for combo in itertools.product(*(axes[k] for k in keys)):
+        change = dict(zip(keys, combo))
+        for k, spec in linked.items():
+            change[k] = spec["values"][axes[spec["on"]].index(change[spec["on"]])]
+        label = "_".join(f"{k.split('.')[-1]}{v}" for k, v in zip(keys, combo))
+        change["name"] = f"{raw.get('name', base.name)}_{label}"
+        try:
+            s = base.replace(**change)
+        except SceneError as exc:
+            raise SweepError(f"{path}: scene {label}: {exc}") from None
+        scenes.append(s)
+        params.append({k: v for k, v in change.items() if k != "name"})
+    sw = Sweep(raw.get("name", base.name), base, scenes, params,
+               bool(opts.get("similarity", False)), bool(opts.get("retry_failed", False)), path)
+    if sw.similarity:
+        sw.groups = similarity_groups(scenes)
+    return sw
+
+
+def similarity_groups(scenes: list[Scene]) -> dict[str, list[int]]:
+    """Group scenes that differ only in Q; the first of each group is the reference."""
+    groups: dict[str, list[int]] = {}
+    for i, s in enumerate(scenes):
+        key = s.replace(**{Q_KEY: 1.0}).hash()
+        groups.setdefault(key, []).append(i)
+    return {scenes[idx[0]].hash(): idx for idx in groups.values()}
+
+
+# ----------------------------------------------------------------------------- catalog
+SCHEMA_SQL = """
+CREATE TABLE IF NOT EXISTS scenes (
+    hash TEXT PRIMARY KEY, name TEXT, params TEXT, status TEXT, error TEXT,
+    fits TEXT, packing TEXT, timings TEXT, out_dir TEXT, reference TEXT,
+    started REAL, finished REAL
+)"""
+
+
+class Catalog:
+    """The sweep's SQLite catalog (written by the driver process only)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, timeout=30)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute(SCHEMA_SQL)
+        self.db.commit()
+
+    def status(self) -> dict[str, str]:
+        return dict(self.db.execute("SELECT hash, status FROM scenes"))
+
+    def upsert(self, **row: Any) -> None:
+        for k in ("params", "fits", "packing", "timings"):
+            if k in row and not isinstance(row[k], str | type(None)):
+                row[k] = json.dumps(row[k], default=_json_default)
+        cols = ", ".join(row)
+        marks = ", ".join("?" for _ in row)
+        upd = ", ".join(f"{k}=excluded.{k}" for k in row if k != "hash")
+        with self.db:
+            self.db.execute(f"INSERT INTO scenes ({cols}) VALUES ({marks}) "
+                            f"ON CONFLICT(hash) DO UPDATE SET {upd}", list(row.values()))
+
+    def frame(self):
+        import pandas as pd
+
+        df = pd.read_sql_query("SELECT * FROM scenes ORDER BY name", self.db)
+        return df
+
+    def close(self) -> None:
+        self.db.close()
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return repr(o)
+
+
+# ----------------------------------------------------------------------------- tasks
+def _scene_dir(out: Path, scene: Scene) -> Path:
+    return out / "scenes" / scene.hash()
+
+
+def run_one(scene_toml: str, scene_path: str | None, out: str, cache_dir: str,
+            reference_dir: str | None = None, q_ref: float | None = None) -> dict[str, Any]:
+    """Worker task: run one scene (or derive it from its similarity reference) into
+    OUT/scenes/<hash>/ atomically; return its catalog row. Never raises: errors go in the row."""
+    import tomllib as _t
+
+    from .cache import StageCache
+    from .pipeline import fit_curves, run_scene, write_outputs
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    t0 = time.time()
+    scene = from_dict(_t.loads(scene_toml), scene_path)
+    final = _scene_dir(Path(out), scene)
+    row: dict[str, Any] = {"hash": scene.hash(), "name": scene.name, "started": t0}
+    tmp = Path(tempfile.mkdtemp(prefix=f".{scene.hash()}.", dir=final.parent))
+    try:
+        cache = StageCache(cache_dir)
+        if reference_dir is None:
+            res = run_scene(scene, None, cache=cache)
+        else:
+            res = _derive_by_similarity(scene, Path(reference_dir), q_ref, cache)
+            res.fits = fit_curves(scene, res.curves)
+        write_outputs(res, tmp, figure=True)
+        (tmp / "DONE").write_text("ok\n")
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        row.update(status="done", error=None, out_dir=str(final),
+                   fits={p: f.to_dict() for p, f in res.fits.items()},
+                   packing={k: v for k, v in res.packing.metadata.items()
+                            if isinstance(v, int | float | str | bool)},
+                   timings=res.timings, finished=time.time(),
+                   reference=None if reference_dir is None else Path(reference_dir).name)
+    except Exception as exc:  # recorded, the others go on
+        row.update(status="failed", error=f"{type(exc).__name__}: {exc}",
+                   timings={"traceback": traceback.format_exc(limit=5)}, finished=time.time())
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return row
+
+
+def _derive_by_similarity(scene: Scene, ref_dir: Path, q_ref: float, cache):
+    """Scene at Q from the reference at Q_ref: lengths x s = f(Q)/f(Q_ref), Pc x 1/s.
+
+    Under the same pressure and modulus a Hertz packing scaled by s is again in equilibrium with
+    the same overlap ratios, so the packing, the network and the curves follow exactly.
+    """
+    import dataclasses
+
+    from .network.core import PoreNetwork
+    from .packing.io import read_dump
+    from .pipeline import SceneResult, _load_curves
+    from .psd import swelling_factor
+
+    m = scene.material
+    s = swelling_factor(m["absorption_ratio"], m["solid_density"], m["water_density"]) \
+        / swelling_factor(q_ref, m["solid_density"], m["water_density"])
+    pk = read_dump(ref_dir / "packing.dump").scaled(s)
+    pk.metadata = dict(pk.metadata, derived_by_similarity=True, length_scale=s, q_reference=q_ref,
+                       absorption_ratio=m["absorption_ratio"])
+    net = PoreNetwork.load(ref_dir / "network.npz")
+    net = scale_network(net, s)
+    curves = _load_curves(ref_dir / "curves")
+    curves = {p: dataclasses.replace(c.rescaled(c.gamma / s), gamma=c.gamma)
+              for p, c in curves.items()}
+    res = SceneResult(scene, pk, net, curves)
+    res.cached = {"packing": True, "network": True, "invasion": True}
+    return res
+
+
+def scale_network(net, s: float):
+    """The network of the packing scaled by s: lengths x s, areas x s^2, volumes x s^3."""
+    import dataclasses
+
+    import numpy as np
+
+    ch = {}
+    for f in dataclasses.fields(net):
+        v = getattr(net, f.name)
+        if not isinstance(v, np.ndarray) or v.dtype.kind != "f":
+            continue
+        if f.name.endswith("volume"):
+            ch[f.name] = v * s**3
+        elif f.name.endswith("area"):
+            ch[f.name] = v * s**2
+        else:
+            ch[f.name] = v * s
+    return dataclasses.replace(net, **ch)
+
+
+# ----------------------------------------------------------------------------- driver
+def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | None = None,
+              workers: int | None = None, progress: bool = True) -> Catalog:
+    """Run every scene of a sweep not yet done; returns the catalog."""
+    sw = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
+    out = Path(out)
+    (out / "scenes").mkdir(parents=True, exist_ok=True)
+    cat = Catalog(out / "catalog.sqlite")
+    status = cat.status()
+    cache_dir = str(out / "cache")
+
+    def done(s: Scene) -> bool:
+        return status.get(s.hash()) == "done" and (_scene_dir(out, s) / "DONE").is_file()
+
+    todo = [i for i, s in enumerate(sw.scenes)
+            if not done(s) and (sw.retry_failed or status.get(s.hash()) != "failed")]
+    for i, s in enumerate(sw.scenes):
+        if s.hash() not in status or i in todo:
+            cat.upsert(hash=s.hash(), name=s.name, params=sw.params[i], status="pending",
+                       error=None)
+    n_skip = len(sw.scenes) - len(todo)
+    log.info("sweep %s: %d scenes, %d to run, %d done or failed before", sw.name,
+             len(sw.scenes), len(todo), n_skip)
+    if not todo:
+        _export(cat, out)
+        return cat
+
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["OMP_WAIT_POLICY"] = "passive"
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = {}
+        ref_of: dict[int, int] = {}
+        if sw.similarity:
+            for idx in sw.groups.values():
+                for j in idx[1:]:
+                    ref_of[j] = idx[0]
+        def submit(i, ref_future=None):
+            s = sw.scenes[i]
+            args = [s.to_toml(), str(s.path) if s.path else None, str(out), cache_dir]
+            if i in ref_of:
+                r = sw.scenes[ref_of[i]]
+                return client.submit(_run_derived, *args, ref_future, str(_scene_dir(out, r)),
+                                     r.material["absorption_ratio"], key=f"scene-{s.hash()}",
+                                     retries=1, pure=False)
+            return client.submit(run_one, *args, key=f"scene-{s.hash()}", retries=1, pure=False)
+
+        ref_futures = {}
+        for i in todo:
+            if i in ref_of:
+                continue
+            futures[submit(i)] = i
+            ref_futures[i] = next(f for f, k in futures.items() if k == i)
+        for i in todo:
+            if i in ref_of:
+                rf = ref_futures.get(ref_of[i])
+                futures[submit(i, rf)] = i
+        for i in todo:
+            cat.upsert(hash=sw.scenes[i].hash(), status="running", started=time.time())
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(sw.scenes), initial=n_skip, unit="scene", desc=sw.name)
+        for fut in as_completed(list(futures)):
+            i = futures[fut]
+            s = sw.scenes[i]
+            try:
+                row = fut.result()
+            except Exception as exc:  # worker died twice, cancelled, ...
+                row = {"hash": s.hash(), "name": s.name, "status": "failed",
+                       "error": f"{type(exc).__name__}: {exc}", "finished": time.time()}
+            row["params"] = sw.params[i]
+            cat.upsert(**row)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{row['status']}: {s.name}")
+            if row["status"] == "failed":
+                log.warning("%s failed: %s", s.name, row.get("error"))
+        if bar is not None:
+            bar.close()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    _export(cat, out)
+    return cat
+
+
+def _run_derived(scene_toml, scene_path, out, cache_dir, ref_row, ref_dir, q_ref):
+    """Derived-scene task: waits for its reference (passed as a future's result)."""
+    if not isinstance(ref_row, dict) or ref_row.get("status") != "done":
+        if not (Path(ref_dir) / "DONE").is_file():
+            import tomllib as _t
+
+            s = from_dict(_t.loads(scene_toml), scene_path)
+            return {"hash": s.hash(), "name": s.name, "status": "failed",
+                    "error": "similarity reference failed: "
+                             f"{(ref_row or {}).get('error', 'no result')}",
+                    "finished": time.time()}
+    return run_one(scene_toml, scene_path, out, cache_dir, ref_dir, q_ref)
+
+
+def _export(cat: Catalog, out: Path) -> None:
+    from ._atomic import atomic_path
+
+    df = cat.frame()
+    with atomic_path(out / "catalog.parquet") as tmp:
+        df.to_parquet(tmp, index=False)
