@@ -131,10 +131,11 @@ def cmd_pack(args) -> int:
 
 
 def cmd_network(args) -> int:
-    from .network.build import build_network, network_summary
     from .packing.io import read_packing
 
     packing = read_packing(args.packing)
+    from .network.build import build_network, network_summary
+
     net = build_network(packing, pore_radius=not args.no_pore_radius, msp=args.msp,
                         saturation_region=args.saturation_region)
     out = Path(args.out)
