@@ -99,8 +99,9 @@ def _parse_frame(text: list[str], k: int, path: Path) -> Packing:
     except ValueError as exc:
         raise PackingFileError(f"{path}: non-numeric atom line in frame at line {k + 1}") from exc
     if data.ndim != 2 or data.shape[1] != len(cols):
-        raise PackingFileError(f"{path}: atom lines have {data.shape[-1] if data.ndim == 2 else '?'}"
-                               f" values, header names {len(cols)} columns")
+        got = data.shape[-1] if data.ndim == 2 else "?"
+        raise PackingFileError(f"{path}: atom lines have {got} values, header names "
+                               f"{len(cols)} columns")
 
     def col(*names):
         for nm in names:
