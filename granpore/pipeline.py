@@ -64,12 +64,20 @@ def needs_pore_radius(processes: list[str]) -> bool:
     return any(p != "primary_drainage" for p in processes)
 
 
-def needs_msp(scene: Scene) -> bool:
+def convention(scene: Scene):
+    """The scene's invasion Convention: its preset, with the throat-radius override applied."""
+    import dataclasses
+
     from .invasion import PRESETS
 
     conv = PRESETS[scene.invasion["preset"]]
-    return "msp" in (getattr(conv, "drainage_throat", ""), getattr(conv, "imbibition_throat", ""))\
-        or scene.network["throat_model"] == "msp"
+    if scene.invasion["throat_radius"] != "preset":
+        conv = dataclasses.replace(conv, drainage_radius=scene.invasion["throat_radius"])
+    return conv
+
+
+def needs_msp(scene: Scene) -> bool:
+    return convention(scene).drainage_radius == "msp"
 
 
 def stage_keys(scene: Scene) -> dict[str, str]:
@@ -173,7 +181,7 @@ def get_curves(scene: Scene, network, cache: StageCache, network_key: str | None
 
     def compute():
         return run_processes(network, _expanded(inv["processes"]), gamma=gamma,
-                             preset=inv["preset"], protocol=inv["protocol"],
+                             preset=convention(scene), protocol=inv["protocol"],
                              pc_steps=inv["pc_steps"])
 
     key = stage_key("invasion", scene.stage_hash("invasion"), network=network_key

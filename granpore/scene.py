@@ -156,8 +156,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "internal or layer",
                                  "which units count in S: all non-boundary units, or the "
                                  "paper's stricter choice excluding one layer at each face"),
-        "throat_model": Key((str,), "inscribed", lambda v: v in ("inscribed", "msp"),
-                            "inscribed or msp", "throat radius for drainage (preset may override)"),
     },
     "invasion": {
         "surface_tension": Key(F, 0.072, POS, "> 0", "gamma [N/m]"),
@@ -168,6 +166,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "a non-empty list of " + ", ".join(PROCESSES),
                          "which processes to run (main_* chain from the primary of the other "
                          "kind)"),
+        "throat_radius": Key((str,), "preset", lambda v: v in ("preset", "inscribed", "msp"),
+                             "preset, inscribed or msp",
+                             "throat radius of the drainage criterion: the preset's choice, or "
+                             "the inscribed circle / MS-P meniscus radius"),
         "protocol": Key((str,), "event", lambda v: v in ("event", "steps"), "event or steps",
                         "exact event curve, or the paper's fixed Pc increments"),
         "pc_steps": Key((int,), 100, _num(2, 1_000_000), "an integer >= 2",
