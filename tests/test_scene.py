@@ -128,3 +128,13 @@ def test_sieve_file_resolution_and_hash_by_content(tmp_path):
     with pytest.raises(SceneError, match="no such file"):
         from_dict({"material": {"psd": {"kind": "sieve", "file": "none.csv"}}})
     del d
+
+
+def test_scene_reference_doc_is_current():
+    from pathlib import Path
+
+    from granpore.scene import schema_markdown
+
+    doc = Path(__file__).resolve().parent.parent / "docs" / "scene_reference.md"
+    assert doc.read_text() == schema_markdown(), \
+        "docs/scene_reference.md is stale: python -m granpore.scene > docs/scene_reference.md"
