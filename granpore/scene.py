@@ -480,3 +480,23 @@ def dumps_toml(d: dict[str, Any]) -> str:
 
     table(d, "")
     return "\n".join(lines).lstrip() + "\n"
+
+
+def schema_markdown() -> str:
+    """The scene reference (every key, type, default, allowed values, meaning) as Markdown."""
+    out = ["# Scene reference", "",
+           "Generated from `granpore.scene.SCHEMA` (`python -m granpore.scene > "
+           "docs/scene_reference.md`). Units SI.", ""]
+    for sec, keys in SCHEMA.items():
+        out += [f"## `[{sec}]`" if sec else "## top level", "",
+                "| key | type | default | allowed | meaning |", "|---|---|---|---|---|"]
+        for k, spec in keys.items():
+            typ = " or ".join(t.__name__ for t in spec.types)
+            default = "—" if spec.default is None else f"`{spec.default!r}`"
+            out.append(f"| `{k}` | {typ} | {default} | {spec.allowed or 'any'} | {spec.doc} |")
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(schema_markdown(), end="")
