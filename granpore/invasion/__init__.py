@@ -1,0 +1,20 @@
+"""Quasi-static drainage and imbibition with trapping of both phases (pore-unit assembly).
+
+    from granpore.invasion import drainage, imbibition
+    dr = drainage(net)                       # primary drainage, exact event curve
+    im = imbibition(net, initial=dr)         # main imbibition (trapped water kept)
+    sc = drainage(net, initial=im.state_at(800.0))   # a scanning curve
+    st = drainage(net, pc=np.linspace(100, 3000, 50))  # the paper's Pc-step protocol
+
+Modules: conventions (presets, thresholds), graph (adjacency, cluster labels), algorithm +
+_engine (exact O(N log N) event algorithm, numba, imported on first use), process (initial
+states, chaining, protocols), curve (State, Curve), reference (naive oracle for tests),
+testing (synthetic networks).
+"""
+
+from .conventions import PRESETS, Convention, get_convention
+from .curve import Curve, State
+from .process import PROCESSES, drainage, imbibition, run_processes, step_levels
+
+__all__ = ["PRESETS", "PROCESSES", "Convention", "Curve", "State", "drainage", "get_convention",
+           "imbibition", "run_processes", "step_levels"]

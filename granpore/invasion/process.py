@@ -1,0 +1,273 @@
+"""Drainage and imbibition processes: initial states, chaining, event or Pc-step protocol.
+
+Processes (DESIGN.md Sect. 4): primary drainage from S = 1 (every unit water but the air
+reservoir), primary imbibition from S = 0 (every unit air but the water reservoir), main
+drainage from the end state of a primary imbibition (trapped air included), main imbibition
+from the end state of a primary drainage, scanning curves from ``Curve.state_at(pc)``.
+
+Protocols:
+``pc=None`` exact event curve: one point per event (a group of equal thresholds), Pc = the
+    running maximum of the thresholds invaded (drainage) / running minimum (imbibition),
+    trapping checked after every event.
+``pc=levels`` the paper's Pc-step protocol: at each level invade everything invadable (Pc >=
+    threshold in drainage, Pc <= threshold in imbibition), then trap; one point per level.
+    Levels are sorted in the process direction (duplicates dropped). This is OpenPNM's
+    ``Drainage`` + ``apply_trapping`` (tests compare pore for pore). Trapping only between
+    levels traps less than the event curve: as levels get finer the step curve approaches the
+    step protocol at every event Pc, which in drainage still keeps ~2 % less residual water
+    than the event curve (no trapping inside a burst at one Pc); benchmarks/invasion.py prints
+    the gap per step count.
+
+A scanning curve starts from ``Curve.state_at(pc)``: its running extreme starts at that
+reversal Pc, so units that the reversal makes unstable change phase at once (at Pc = pc).
+A Curve as ``initial`` gives its final state (trapped clusters included); a State as
+``initial`` carries its own ``pc`` (None: no cap).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import asdict
+
+import numpy as np
+
+from ..network.core import PoreNetwork
+from .algorithm import solve
+from .conventions import Convention, directed_thresholds, get_convention, throat_open
+from .curve import Curve, State, _check_gamma
+from .graph import labels, topology
+
+PROCESSES = ("primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition")
+
+
+def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Convention = "paper",
+             initial: Curve | State | None = None, pc=None, name: str | None = None) -> Curve:
+    """Air invades from the top reservoir as Pc rises (see module doc for `initial`, `pc`)."""
+    return _run(network, "drainage", gamma, preset, initial, pc, name)
+
+
+def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
+               preset: str | Convention = "paper", initial: Curve | State | None = None,
+               pc=None, name: str | None = None) -> Curve:
+    """Water invades from the bottom reservoir as Pc falls (see module doc)."""
+    return _run(network, "imbibition", gamma, preset, initial, pc, name)
+
+
+def step_levels(curve: Curve, n: int) -> np.ndarray:
+    """n Pc levels [Pa], geometric from the first to the last event of an event curve, in the
+    process direction (ascending for drainage). The default grid of the step protocol and of
+    the Van Genuchten fit samples."""
+    if not isinstance(n, int | np.integer) or isinstance(n, bool) or n < 2:
+        raise ValueError(f"pc_steps: {n!r}, allowed an integer >= 2")
+    pc = curve.pc[np.isfinite(curve.pc) & (curve.pc > 0)]
+    if pc.size == 0:
+        raise ValueError(f"{curve.process}: the curve has no event at a positive Pc; "
+                         "give the Pc levels explicitly")
+    lo, hi = float(pc.min()), float(pc.max())
+    if hi <= lo:
+        hi = lo * (1 + 1e-9)
+    lv = np.geomspace(lo, hi, int(n))
+    lv[0], lv[-1] = lo, hi
+    return lv if curve.direction == "drainage" else lv[::-1].copy()
+
+
+def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: float = 0.072,
+                  preset: str | Convention = "paper", pc_steps=None, protocol: str = "event",
+                  include_parents: bool = False) -> dict[str, Curve]:
+    """Run the asked processes, chaining main curves from the primary of the other kind.
+
+    main_drainage starts from the end of primary_imbibition, main_imbibition from the end of
+    primary_drainage; the primary is computed even if not asked, and returned only if asked
+    (or with include_parents=True). protocol "event" (exact) or "steps": pc_steps an int n
+    (n levels from ``step_levels`` of the matching event curve, default 100) or an array of
+    Pc levels [Pa] used for every process.
+    """
+    procs = list(processes) if not isinstance(processes, str) else [processes]
+    if not procs or any(p not in PROCESSES for p in procs):
+        raise ValueError(f"processes: {procs!r}, allowed a non-empty list of "
+                         + ", ".join(PROCESSES))
+    if protocol not in ("event", "steps"):
+        raise ValueError(f"protocol: {protocol!r}, allowed 'event' or 'steps'")
+    need = set(procs)
+    if "main_drainage" in need:
+        need.add("primary_imbibition")
+    if "main_imbibition" in need:
+        need.add("primary_drainage")
+    kw = dict(gamma=gamma, preset=preset)
+    event: dict[str, Curve] = {}
+    out: dict[str, Curve] = {}
+    for p in ("primary_drainage", "primary_imbibition", "main_imbibition", "main_drainage"):
+        if p not in need:
+            continue
+        fn = drainage if p.endswith("drainage") else imbibition
+        parent = {"main_imbibition": "primary_drainage",
+                  "main_drainage": "primary_imbibition"}.get(p)
+        if protocol == "event":
+            out[p] = fn(network, initial=out.get(parent), name=p, **kw)
+            continue
+        if pc_steps is None or isinstance(pc_steps, int | np.integer):
+            event[p] = fn(network, initial=event.get(parent), name=p, **kw)
+            if not np.any(event[p].pc > 0):       # nothing ever invades: no level to place
+                out[p] = fn(network, initial=out.get(parent), pc=[1.0], name=p, **kw)
+                continue
+            levels = step_levels(event[p], 100 if pc_steps is None else int(pc_steps))
+        else:
+            levels = pc_steps
+        out[p] = fn(network, initial=out.get(parent), pc=levels, name=p, **kw)
+    res = {p: out[p] for p in procs}
+    if include_parents:
+        for p, c in out.items():
+            res.setdefault(p, c)
+    return res
+
+
+# --------------------------------------------------------------------------- internals
+def _initial(network: PoreNetwork, direction: str, initial) -> tuple[np.ndarray, float | None,
+                                                                       str | None]:
+    m = network.n_pores
+    if initial is None:
+        if direction == "drainage":
+            return ~network.pore_top, None, None
+        return network.pore_bottom.copy(), None, None
+    if isinstance(initial, Curve):
+        water, pc, src = initial.phase_water, None, initial.process
+        if initial.direction == direction:
+            pc = initial.pc[-1] if initial.pc.size else initial.pc_start
+            pc = None if pc is None else float(pc)
+    elif isinstance(initial, State):
+        water, pc, src = initial.phase_water, initial.pc, initial.source
+    else:
+        raise ValueError(f"initial: {type(initial).__name__}, allowed None, a Curve or a State")
+    water = np.asarray(water)
+    if water.shape != (m,) or water.dtype != bool:
+        raise ValueError(f"initial.phase_water: shape {water.shape} dtype {water.dtype}, "
+                         f"allowed a ({m},) bool array")
+    wrong = np.flatnonzero(water & network.pore_top)
+    if wrong.size:
+        raise ValueError(f"initial.phase_water: unit {int(wrong[0])} is a top (air reservoir) "
+                         f"unit but water ({wrong.size} such units); reservoirs are fixed")
+    wrong = np.flatnonzero(~water & network.pore_bottom)
+    if wrong.size:
+        raise ValueError(f"initial.phase_water: unit {int(wrong[0])} is a bottom (water "
+                         f"reservoir) unit but air ({wrong.size} such units); reservoirs are "
+                         "fixed")
+    if pc is not None:
+        pc = float(pc)
+        if not np.isfinite(pc):
+            raise ValueError(f"initial.pc: {pc!r}, allowed a finite pressure [Pa] or None")
+    return np.ascontiguousarray(water, dtype=bool).copy(), pc, src
+
+
+def _name(direction: str, initial, src: str | None) -> str:
+    if initial is None:
+        return f"primary_{direction}"
+    other = "imbibition" if direction == "drainage" else "drainage"
+    if isinstance(initial, State) and initial.pc is not None:
+        return f"scanning_{direction}"
+    if src is not None and src.endswith(other):
+        return f"main_{direction}" if src.startswith(("primary_", "main_")) \
+            else f"scanning_{direction}"
+    return direction
+
+
+def _levels(pc, direction: str, gamma: float) -> np.ndarray:
+    lv = np.ascontiguousarray(pc, dtype=np.float64).ravel()
+    if lv.size == 0 or not np.all(np.isfinite(lv)):
+        raise ValueError("pc: the step protocol needs a non-empty array of finite Pc levels "
+                         "[Pa]")
+    lv = np.unique(lv)
+    return lv if direction == "drainage" else lv[::-1].copy()
+
+
+def _run(network: PoreNetwork, direction: str, gamma, preset, initial, pc, name) -> Curve:
+    if not isinstance(network, PoreNetwork):
+        raise ValueError(f"network: {type(network).__name__}, allowed a PoreNetwork")
+    gamma = _check_gamma(gamma)
+    conv = get_convention(preset)
+    topo = topology(network)
+    edge_open = throat_open(network)[topo.throat]
+    water0, pc_start, src = _initial(network, direction, initial)
+    if isinstance(initial, State) and initial.trapped is not None:
+        _check_trapped(topo, edge_open, water0, np.asarray(initial.trapped, dtype=bool))
+    sign = 1.0 if direction == "drainage" else -1.0
+    if direction == "drainage":
+        invader0, inv_res, def_res = ~water0, topo.top, topo.bottom
+    else:
+        invader0, inv_res, def_res = water0, topo.bottom, topo.top
+    thr = directed_thresholds(network, conv, direction, topo.nbr, topo.throat)
+    if not edge_open.all():
+        thr[~edge_open] = np.inf
+    key = sign * thr                       # smallest key first; drainage Pc/gamma, imb -Pc/gamma
+    if pc is None:
+        levels = None
+        qkey = key
+    else:
+        levels = _levels(pc, direction, gamma)
+        lkeys = sign * levels / gamma      # ascending
+        q = np.searchsorted(lkeys, key, side="left").astype(np.float64)
+        q[q >= levels.size] = np.inf
+        q[~np.isfinite(key)] = np.inf
+        qkey = q
+    groups = solve(topo, np.ascontiguousarray(qkey), edge_open, invader0, inv_res, def_res,
+                   levels is not None)
+
+    ng = groups.key.size
+    gid = np.repeat(np.arange(ng), np.diff(groups.start))
+    vint = topo.internal_volume
+    dvol = np.bincount(gid, weights=np.where(topo.internal[groups.units],
+                                             topo.volume[groups.units], 0.0), minlength=ng)
+    w0 = float(topo.volume[topo.internal & water0].sum())
+    if direction == "drainage":
+        s_groups = np.clip((w0 - np.cumsum(dvol)) / vint, 0.0, 1.0)
+    else:
+        s_groups = np.clip((w0 + np.cumsum(dvol)) / vint, 0.0, 1.0)
+    s0 = min(max(w0 / vint, 0.0), 1.0)
+
+    if levels is None:
+        k0 = -np.inf if pc_start is None else sign * pc_start / gamma
+        run = np.maximum.accumulate(np.concatenate([[k0], groups.key]))[1:]
+        pc_groups = sign * run * gamma
+        if pc_start is not None:                 # exactly the reversal Pc, no round trip
+            pc_groups[run == k0] = pc_start
+        pc_pts, s_pts = pc_groups, s_groups
+        point_of_group = np.arange(ng)
+    else:
+        gl = groups.key.astype(np.int64)
+        pc_groups = levels[gl]
+        pc_pts = levels.copy()
+        idx = np.searchsorted(gl, np.arange(levels.size), side="right")
+        s_pts = np.concatenate([[s0], s_groups])[idx]
+        point_of_group = gl
+
+    water = water0.copy()
+    water[groups.units] = direction == "imbibition"
+    if direction == "drainage":
+        trapped_water, trapped_air = groups.trapped_defender, groups.trapped_invader
+    else:
+        trapped_water, trapped_air = groups.trapped_invader, groups.trapped_defender
+    pore_pc = np.full(topo.n_pores, np.nan)
+    pore_pc[groups.units] = pc_groups[gid]
+    pore_event = np.full(topo.n_pores, -1, dtype=np.int64)
+    pore_event[groups.units] = point_of_group[gid]
+    conv_name = conv.name
+    return Curve(
+        process=name or _name(direction, initial, src), pc=np.ascontiguousarray(pc_pts),
+        saturation=np.ascontiguousarray(s_pts), phase_water=water,
+        trapped_water=trapped_water, trapped_air=trapped_air, gamma=gamma,
+        preset=conv_name, convention_spec=asdict(conv), direction=direction,
+        protocol="event" if levels is None else "steps", pore_pc=pore_pc,
+        pore_event=pore_event, initial_water=water0, s_initial=s0, pc_start=pc_start,
+        pc_levels=levels, stats={"n_events": ng, "restarts": groups.restarts,
+                                 "n_invaded": int(groups.units.size),
+                                 "searches": groups.searches},
+        graph=(topo, edge_open))
+
+
+def _check_trapped(topo, edge_open, water, trapped) -> None:
+    _, air_conn, water_conn = labels(topo, edge_open, ~water, topo.top, topo.bottom)
+    expect = (water & ~water_conn) | (~water & ~air_conn)
+    if trapped.shape != expect.shape or np.any(trapped != expect):
+        bad = np.flatnonzero(trapped != expect) if trapped.shape == expect.shape else [0]
+        raise ValueError(f"initial.trapped: disagrees with the phases at unit {int(bad[0])} "
+                         "(trapped = cut off from the own reservoir); pass trapped=None to "
+                         "derive it")
