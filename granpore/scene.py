@@ -297,7 +297,10 @@ class Scene:
         if stage == "network":
             return _digest({"packing": self.stage_hash("packing"), "network": c["network"]})
         if stage == "invasion":
-            inv = {k: v for k, v in c["invasion"].items() if k != "surface_tension"}
+            # gamma only rescales Pc; with the exact event curve the Pc grid only samples it
+            drop = {"surface_tension"} | ({"pc_steps"} if c["invasion"]["protocol"] == "event"
+                                          else set())
+            inv = {k: v for k, v in c["invasion"].items() if k not in drop}
             return _digest({"network": self.stage_hash("network"), "invasion": inv})
         raise SceneError(f"stage: {stage!r}, allowed packing, network, invasion")
 

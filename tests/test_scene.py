@@ -138,3 +138,12 @@ def test_scene_reference_doc_is_current():
     doc = Path(__file__).resolve().parent.parent / "docs" / "scene_reference.md"
     assert doc.read_text() == schema_markdown(), \
         "docs/scene_reference.md is stale: python -m granpore.scene > docs/scene_reference.md"
+
+
+def test_pc_grid_enters_the_invasion_hash_only_for_the_step_protocol():
+    a = scene()
+    b = scene(**{"invasion.pc_steps": 25})
+    assert a.stage_hash("invasion") == b.stage_hash("invasion")
+    a = scene(**{"invasion.protocol": "steps"})
+    b = scene(**{"invasion.protocol": "steps", "invasion.pc_steps": 25})
+    assert a.stage_hash("invasion") != b.stage_hash("invasion")
