@@ -1,0 +1,659 @@
+"""DEM compaction protocol: parameters from a scene and the friction-reduction control loop.
+
+This module does not import LAMMPS: it drives a simulation object (`lammps_driver.Sim`) that
+runs steps of the input files in lammps_inputs/ and reports the state. SI units.
+
+Contact law. Hertz normal force F = 4/3 E* sqrt(R*) delta^1.5 (E* = E / (2 (1 - nu^2)) for
+one material, R* = r_i r_j / (r_i + r_j)), Mindlin tangential stiffness from E and nu with
+Coulomb friction mu = tan(friction angle), optional rolling resistance (`rolling sds`, stiffness
+= the normal tangent stiffness at the expected overlap, limit material.rolling_friction).
+
+Damping. Two kinds; neither changes a static equilibrium:
+* local non-viscous (Cundall) damping, `fix damping/cundall`, coefficient CUNDALL = 0.2 for
+  forces and torques (Yade's default, the paper's code): -gamma |F_k| sign(v_k), zero when the
+  net force is. It damps every frequency alike without slowing steady sliding. Measured on
+  the protocol (200 spheres, E = 1e7): 0.2 -> 31k steps, 0.3 -> 38k, 0.5 -> 41k, 0.7 -> 56k.
+* viscous contact damping from the coefficient of restitution (`damping coeff_restitution`,
+  tangential damping = normal damping, x_gammat = 1). Strong viscous damping shrinks the
+  stable time step of the explicit integrator: with rotations the tangential contact mode has
+  ~2.3 x the normal damping ratio (z_t = z_n sqrt(3.5 k_n/k_t)), and at e = 0.3, 0.2 x the
+  Rayleigh time made frictional packings 'boil' (spheres at rest, forces never balancing),
+  0.1 x was quiet. The time step is therefore multiplied by g = sqrt(1 + z_t^2) - z_t
+  (0.47 at e = 0.3, 0.93 at e = 0.9).
+
+Time step. dt = timestep_factor x t_R x g, t_R = pi r_min sqrt(rho/G) / (0.1631 nu + 0.8766)
+the Rayleigh time of the smallest sphere, G = E / (2 (1 + nu)), rho the (scaled) density.
+
+Density scaling. The particle density is multiplied by s = packing.density_scaling (recorded).
+A static equilibrium does not depend on the masses: the end state obeys the same equations.
+The compression rates are set in physical time from the unscaled density (inertial number
+I = strain rate x d sqrt(rho/P)), capped at I_MAX_SIM in the scaled dynamics (a faster
+compression turns the cloud into a hot gas that holds the pressure without a contact
+network); with s > 1 the time step grows by sqrt(s) and these phases need up to sqrt(s)
+fewer steps. The rest of the protocol (controller gain, settling, stall detection) follows
+the simulated dynamics, whose step count does not depend on the density (time step and
+inertial time d sqrt(rho/P) both scale with sqrt(rho)). Measured (workflows/dem_stability.py):
+the step count grows ~E^0.4 at fixed pressure and density scaling hardly changes it.
+
+Pressure control. `fix deform/pressure ... couple xyz normalize/pressure yes max/rate` on the
+contact virial (`compute pressure NULL virial`, `fix_modify press`): dL/dt = L k (P - p_fix)
+/ p_fix. Proportional gain k = C_GAIN / (dt x 3/(delta/r)): an affine strain step changes
+ln P by 3/(delta/r) x strain for Hertz contacts, so the affine pressure error shrinks by C_GAIN
+per step. The integral part runs between LAMMPS runs (every CHECK_STEPS steps): p_fix = P_target
+(1 + c), c -= K_INTEGRAL x (P/P_target - 1); it removes the lag while the packing creeps. With
+walls the confining pressure is the mean wall pressure (Hertz wall forces from the overlaps /
+face area), which the integral term drives to the target (the controller sees the virial).
+
+Protocol.
+1. A loose non-overlapping cloud (random sequential addition, `dem_cloud`) at
+   packing.initial_solid_fraction, friction mu0 = tan(material.friction_deg).
+2. Compression: the box shrinks at the gas rate (I_GAS, at most U_GAS strain per step) until
+   the porosity falls to PHI_GAS_END or the pressure exceeds F_JAM x target (`fix halt` stops
+   it inside LAMMPS); then at the settling rate (I_SETTLE) until the pressure reaches
+   F_APPROACH x target with a coordination number above Z_JAM; then PI pressure control.
+3. Settling. A stage is settled when |P/P_target - 1| < SETTLE_FACTOR x pressure_tolerance,
+   the unbalanced-force ratio < SETTLE_FACTOR x unbalanced_force and Z >= Z_SOLID (a hot gas
+   can show the pressure too), or stalled: pressure on target and the porosity moved less
+   than STALL_FRACTION x tolerance over STALL_CHECKS check intervals (slow creep).
+4. Friction reduction (Chareyre et al. 2002): while the porosity is above target + tolerance,
+   mu <- mu x friction_factor (below MU_ZERO: 0). During each stage `fix halt` stops the run
+   when the porosity corrected to the target pressure, 1 - (1 - phi)(P_target/P)^b (b = mean
+   overlap / radius: the elastic solid-fraction change at fixed structure), falls below
+   target + STOP_SHIFT x tolerance; the packing is then locked: friction back to mu0,
+   velocities zeroed. A stage ending inside the tolerance band is locked too (at low friction
+   a settled-looking packing still creeps). The state before each stage is saved (restart
+   file, contact history included); a stage that ends below target - tolerance is undone and
+   redone with sqrt(friction_factor) and a later stop (at most MAX_OVERSHOOTS times).
+5. Final equilibrium: |P/P_target - 1| < pressure_tolerance, unbalanced-force ratio <
+   unbalanced_force, checked every CHECK_STEPS steps, porosity (the scene's definition)
+   within porosity_tolerance of the target; otherwise back to 4.
+6. Unreachable targets: above target at friction 0 -> TargetUnreachable naming the pressure
+   to try, or with packing.auto_pressure the pressure is changed (secant on log P, at most
+   x AUTO_MAX_FACTOR per step, never above AUTO_MAX_PRESSURE_RATIO x E) and re-settled;
+   below target at the initial friction -> TargetUnreachable naming what to change.
+
+Unbalanced-force ratio (Yade's definition): mean over spheres of |sum of contact forces|
+over the mean normal contact force; damping forces excluded (`fix store/force` before `fix
+damping/cundall`); rattlers count with zero net force.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+log = logging.getLogger("granpore.dem")
+
+# ----------------------------------------------------------------- protocol constants
+CUNDALL = 0.2          # local damping coefficient (forces and torques)
+I_GAS = 0.3            # inertial number of the fast compression of the loose cloud
+U_GAS = 1.0e-3         # ... but at most this strain per time step
+I_SETTLE = 0.03        # inertial number limit of the pressure controller
+C_GAIN = 0.05          # proportional gain x affine d ln P / d strain x time step
+K_INTEGRAL = 0.3       # integral gain of the outer loop, per check interval
+C_INTEGRAL_MAX = 0.5   # bound of the integral term (fraction of the target pressure)
+PHI_GAS_END = 0.50     # the fast compression stops at this porosity ...
+F_JAM = 0.3            # ... or when the pressure exceeds F_JAM x target
+Z_JAM = 2.5            # the approach ends at a coordination number above Z_JAM ...
+F_APPROACH = 0.8       # ... and F_APPROACH x target pressure (approach at I_SETTLE)
+Z_SOLID = 2.5          # a settled packing has at least this coordination number
+I_MAX_SIM = 0.3        # largest inertial number of the simulated (scaled) dynamics
+STOP_SHIFT = 0.25      # stop a friction stage at porosity target + STOP_SHIFT x tolerance
+SETTLE_FACTOR = 3.0    # intermediate stages: looser equilibrium criterion
+MU_ZERO = 2.0e-3       # friction below this is set to 0
+CHECK_STEPS = 200      # steps between equilibrium checks (also the progress interval)
+HALT_EVERY = 10        # fix halt check interval [steps]
+SKIN_FACTOR = 0.3      # neighbour skin = SKIN_FACTOR x mean radius
+AUTO_MAX_FACTOR = 4.0  # auto_pressure: largest pressure increase per step
+AUTO_MAX_PRESSURE_RATIO = 0.5   # auto_pressure: never above this x E
+MAX_OVERSHOOTS = 4     # restores after an overshoot below target - tolerance
+STALL_CHECKS = 5       # a stage ends when the porosity moved less than ...
+STALL_FRACTION = 0.2   # ... this x tolerance over STALL_CHECKS check intervals
+AUTO_MAX_STEPS = 12    # auto_pressure: pressure adjustments at most
+LOCK_INTEGRAL_OFF = True
+MAX_ITERATIONS = 60    # friction stages, restores and pressure changes at most
+
+
+class DEMError(RuntimeError):
+    """The DEM compaction failed; the message says what was reached and what to change."""
+
+
+class TargetUnreachable(DEMError):
+    """The target porosity cannot be reached with the scene's pressure and friction."""
+
+
+# ----------------------------------------------------------------- settings
+@dataclass
+class DEMSettings:
+    """Everything the driver needs, derived from a scene (SI units)."""
+
+    n: int
+    radii: np.ndarray
+    density: float              # simulated particle density [kg/m^3] (scaled)
+    density_material: float     # unscaled particle density [kg/m^3]
+    density_scaling: float
+    youngs_modulus: float
+    poisson_ratio: float
+    restitution: float
+    friction0: float            # initial friction coefficient mu0
+    rolling_friction: float
+    boundary: str               # "periodic" or "walls"
+    pressure: float             # target confining pressure [Pa]
+    porosity_target: float
+    porosity_definition: str
+    porosity_tolerance: float
+    pressure_tolerance: float
+    unbalanced_force: float
+    friction_factor: float
+    auto_pressure: bool
+    max_steps: int
+    initial_solid_fraction: float
+    seed: int
+    timestep_factor: float
+    rayleigh_time: float = 0.0
+    damping_timestep_factor: float = 1.0
+    timestep: float = 0.0
+    skin: float = 0.0
+    overlap_ratio_estimate: float = 0.0    # delta / r at the target pressure (Hertz estimate)
+    contact_period: float = 0.0             # at that overlap, mean sphere [s]
+    rate_gas: float = 0.0                   # [1/s]
+    rate_settle: float = 0.0                # [1/s]
+    gain_settle: float = 0.0                # [1/s]
+    rolling: str = ""                       # the LAMMPS 'rolling ...' words
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def report(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("radii")
+        d.pop("extra")
+        return d
+
+
+def damping_ratio(restitution: float) -> float:
+    """Damping ratio z of a linear oscillator with coefficient of restitution e."""
+    le = math.log(restitution)
+    return -le / math.sqrt(math.pi**2 + le**2)
+
+
+def tangential_damping_ratio(restitution: float, nu: float) -> float:
+    """Damping ratio of the tangential contact mode with rotations (equal spheres).
+
+    Same damping coefficient as the normal mode (LAMMPS x_gammat = 1), stiffness ratio
+    k_t/k_n = 2 (1 - nu)/(2 - nu) (Mindlin/Hertz), inverse effective mass 7/m instead of 2/m
+    (translation + rotation of two solid spheres): z_t = z_n sqrt(3.5 k_n / k_t).
+    """
+    kt_kn = 2.0 * (1.0 - nu) / (2.0 - nu)
+    return damping_ratio(restitution) * math.sqrt(3.5 / kt_kn)
+
+
+def rayleigh_time(radius: float, density: float, youngs_modulus: float, nu: float) -> float:
+    """Rayleigh time pi r sqrt(rho/G) / (0.1631 nu + 0.8766) [s]."""
+    g = youngs_modulus / (2.0 * (1.0 + nu))
+    return math.pi * radius * math.sqrt(density / g) / (0.1631 * nu + 0.8766)
+
+
+def hertz_overlap_ratio(pressure: float, youngs_modulus: float, nu: float,
+                        z: float = 6.0, solid_fraction: float = 0.6) -> float:
+    """Estimated overlap delta/r of equal spheres under isotropic pressure P.
+
+    P = Z phi <F> / (pi d^2) (Love-Weber) and F = 4/3 E* sqrt(r/2) delta^1.5 give
+    delta/r = (3 pi sqrt(2) P / (Z phi E*))^(2/3).
+    """
+    e_star = youngs_modulus / (2.0 * (1.0 - nu**2))
+    return (3.0 * math.pi * math.sqrt(2.0) * pressure / (z * solid_fraction * e_star)) ** (2 / 3)
+
+
+def derive_settings(scene, radii: np.ndarray) -> DEMSettings:
+    """DEM settings for a scene and its (swollen) radii."""
+    m, p = scene.material, scene.packing
+    s = float(p["density_scaling"])
+    rho_mat = float(scene.particle_density())
+    st = DEMSettings(
+        n=int(radii.shape[0]), radii=np.ascontiguousarray(radii, float),
+        density=rho_mat * s, density_material=rho_mat, density_scaling=s,
+        youngs_modulus=float(m["youngs_modulus"]), poisson_ratio=float(m["poisson_ratio"]),
+        restitution=float(m["restitution"]),
+        friction0=math.tan(math.radians(float(m["friction_deg"]))),
+        rolling_friction=float(m["rolling_friction"]), boundary=p["boundary"],
+        pressure=float(p["pressure"]), porosity_target=float(p["porosity"]),
+        porosity_definition=p["porosity_definition"],
+        porosity_tolerance=float(p["porosity_tolerance"]),
+        pressure_tolerance=float(p["pressure_tolerance"]),
+        unbalanced_force=float(p["unbalanced_force"]),
+        friction_factor=float(p["friction_factor"]), auto_pressure=bool(p["auto_pressure"]),
+        max_steps=int(p["max_steps"]), initial_solid_fraction=float(p["initial_solid_fraction"]),
+        seed=int(scene.seed), timestep_factor=float(p["timestep_factor"]))
+    update_rates(st)
+    return st
+
+
+def update_rates(st: DEMSettings) -> None:
+    """(Re)compute time step, skin and controller rates (after a pressure change)."""
+    r = st.radii
+    e, nu, rho = st.youngs_modulus, st.poisson_ratio, st.density
+    st.rayleigh_time = rayleigh_time(float(r.min()), rho, e, nu)
+    zt = tangential_damping_ratio(st.restitution, nu)
+    st.damping_timestep_factor = math.sqrt(1.0 + zt * zt) - zt
+    st.timestep = st.timestep_factor * st.rayleigh_time * st.damping_timestep_factor
+    r_mean = float(r.mean())
+    d_mean = 2.0 * r_mean
+    st.skin = SKIN_FACTOR * r_mean
+    st.overlap_ratio_estimate = hertz_overlap_ratio(st.pressure, e, nu)
+    # contact period of a mean sphere on one contact at that overlap (tangent stiffness)
+    e_star = e / (2.0 * (1.0 - nu**2))
+    delta = st.overlap_ratio_estimate * r_mean
+    k_n = 2.0 * e_star * math.sqrt(0.5 * r_mean * delta)
+    mass = rho * 4.0 / 3.0 * math.pi * r_mean**3
+    st.contact_period = 2.0 * math.pi * math.sqrt(0.5 * mass / k_n)
+    # physical rates from the unscaled density (density scaling makes them cheaper), capped
+    # at I_MAX_SIM in the simulated dynamics (a hotter cloud would hold the pressure as a gas)
+    t_inertial = d_mean * math.sqrt(st.density_material / st.pressure)
+    t_sim = d_mean * math.sqrt(st.density / st.pressure)
+    st.rate_gas = min(I_GAS / t_inertial, I_MAX_SIM / t_sim, U_GAS / st.timestep)
+    st.rate_settle = min(I_SETTLE / t_inertial, I_MAX_SIM / t_sim)
+    # proportional gain: an affine strain step changes ln P by 3/(delta/r) x strain (Hertz);
+    # the relative pressure error shrinks by C_GAIN per step in the affine response
+    dlnp = 3.0 / st.overlap_ratio_estimate
+    st.gain_settle = C_GAIN / (st.timestep * dlnp)
+    if st.rolling_friction > 0:
+        # rolling spring: the normal tangent stiffness at the estimated overlap [N/m],
+        # no rolling viscosity (the Cundall damping covers torques)
+        st.rolling = f"rolling sds {k_n:.10g} 0.0 {st.rolling_friction:.10g}"
+    else:
+        st.rolling = ""
+
+
+# ----------------------------------------------------------------- the simulation interface
+@dataclass
+class State:
+    """What the control loop reads after a run (step = steps done in this compaction)."""
+
+    step: int
+    porosity_nominal: float
+    pressure: float                 # confining pressure: virial (periodic), walls (walls)
+    coordination: float
+    unbalanced: float
+    kinetic_energy: float
+    volume: float
+    pressure_virial: float = float("nan")   # contact virial (= pressure when periodic)
+    halted: bool = False
+
+
+class Sim(Protocol):
+    """What the loop needs from a simulation (implemented by lammps_driver.Sim)."""
+
+    def set_friction(self, mu: float) -> None: ...
+    def set_control(self, pressure: float, gain: float, maxrate: float) -> None: ...
+    def set_pressure_offset(self, c: float) -> None: ...
+    def run(self, nsteps: int, halt: tuple | None = None) -> State: ...
+    def void_porosity(self) -> float: ...
+    def mean_overlap_ratio(self) -> float: ...
+    def quench(self) -> None: ...
+    def checkpoint(self, name: str) -> None: ...
+    def restore(self, name: str) -> None: ...
+
+
+# ----------------------------------------------------------------- the control loop
+@dataclass
+class Loop:
+    """The protocol state machine (one instance per compaction)."""
+
+    sim: Sim
+    st: DEMSettings
+    progress: Callable[[dict], None] | None = None
+    steps: int = 0
+    mu: float = 0.0
+    phase: str = "compress"
+    history: list[dict[str, Any]] = field(default_factory=list)
+    last: State | None = None
+    t0: float = field(default_factory=time.perf_counter)
+    void_offset: float = 0.0     # void - nominal porosity at the last exact evaluation
+    elastic_b: float = 0.0       # d ln(1 - phi) / d ln P at fixed structure (measured)
+    integral_on: bool = False    # PI controller: integral term active
+    integral: float = 0.0        # its value (fraction of the target pressure)
+    pressure_adjusted: bool = False   # auto_pressure changed the pressure
+
+    # ------------------------------------------------------------ helpers
+    def deg(self, mu: float | None = None) -> float:
+        return math.degrees(math.atan(self.mu if mu is None else mu))
+
+    def porosity_of(self, s: State) -> float:
+        """Porosity in the scene's definition (void: nominal + last measured offset)."""
+        if self.st.porosity_definition == "nominal":
+            return s.porosity_nominal
+        return s.porosity_nominal + self.void_offset
+
+    def exact_porosity(self, s: State) -> float:
+        """Porosity in the scene's definition, void fraction computed from the positions."""
+        if self.st.porosity_definition == "nominal":
+            return s.porosity_nominal
+        v = self.sim.void_porosity()
+        self.void_offset = v - s.porosity_nominal
+        return v
+
+    def _run(self, n: int, halt: tuple | None = None) -> State:
+        if self.steps + n > self.st.max_steps:
+            n = self.st.max_steps - self.steps
+            if n <= 0:
+                raise DEMError(self._budget_message())
+        s = self.sim.run(n, halt)
+        self.steps = s.step
+        self.last = s
+        if not (math.isfinite(s.pressure) and math.isfinite(s.porosity_nominal)
+                and math.isfinite(s.unbalanced)):
+            raise DEMError(
+                f"non-finite state at step {s.step} (pressure {s.pressure}, porosity "
+                f"{s.porosity_nominal}): the time step {self.st.timestep:.3g} s is too large "
+                f"for E = {self.st.youngs_modulus:.3g} Pa and density {self.st.density:.3g} "
+                "kg/m^3; lower packing.timestep_factor")
+        if self.progress is not None:
+            self.progress({"phase": self.phase, "step": s.step,
+                           "porosity": self.porosity_of(s), "pressure": s.pressure,
+                           "friction_deg": self.deg(), "unbalanced": s.unbalanced})
+        if self.integral_on:
+            err = s.pressure / self.st.pressure - 1.0
+            self.integral = min(max(self.integral - K_INTEGRAL * err, -C_INTEGRAL_MAX),
+                                C_INTEGRAL_MAX)
+            self.sim.set_pressure_offset(self.integral)
+        return s
+
+    def _budget_message(self) -> str:
+        s = self.last
+        what = (f"porosity {self.porosity_of(s):.4f}, pressure {s.pressure:.4g} Pa, unbalanced "
+                f"force {s.unbalanced:.3g}, friction {self.deg():.3g} deg" if s else "nothing")
+        return (f"DEM step budget packing.max_steps = {self.st.max_steps} used up in phase "
+                f"'{self.phase}' ({what}); raise packing.max_steps (stiff particles need "
+                "~sqrt(E/P) times more steps)")
+
+    def settled(self, s: State, strict: bool) -> bool:
+        """Pressure on target and forces balanced, in a load-bearing packing (a hot gas of
+        colliding spheres can show the target pressure too: it has Z ~ 0)."""
+        f = 1.0 if strict else SETTLE_FACTOR
+        return (abs(s.pressure / self.st.pressure - 1.0) < f * self.st.pressure_tolerance
+                and s.unbalanced < f * self.st.unbalanced_force
+                and s.coordination >= Z_SOLID)
+
+    def settle(self, strict: bool, halt: tuple | None = None, stall: bool = False) -> State:
+        """Run check intervals until settled (strict or loose criterion).
+
+        Returns early when the halt condition fires, or (stall=True) when the pressure is on
+        target and the porosity has changed by less than STALL_FRACTION x tolerance over the
+        last STALL_CHECKS intervals (slow creep: not worth waiting for at this friction).
+        """
+        noisy = 0
+        trace: list[float] = []
+        while True:
+            s = self._run(CHECK_STEPS, halt)
+            if s.halted or self.settled(s, strict):
+                return s
+            trace.append(self.porosity_of(s))
+            if (stall and len(trace) > STALL_CHECKS and s.coordination >= Z_SOLID
+                    and abs(trace[-1] - trace[-1 - STALL_CHECKS])
+                    < STALL_FRACTION * self.st.porosity_tolerance
+                    and abs(s.pressure / self.st.pressure - 1.0)
+                    < SETTLE_FACTOR * self.st.pressure_tolerance):
+                return s
+            # boiling: spheres at rest whose forces never balance (unstable integration)
+            if s.unbalanced > 0.2 and s.kinetic_energy < 1e-12 * self._elastic_scale(s):
+                noisy += 1
+                if noisy > 20:
+                    raise DEMError(
+                        f"the forces do not balance (unbalanced {s.unbalanced:.3g}) although "
+                        "the spheres barely move: the integration is unstable at time step "
+                        f"{self.st.timestep:.3g} s; lower packing.timestep_factor or raise "
+                        "material.restitution")
+            else:
+                noisy = 0
+
+    def _elastic_scale(self, s: State) -> float:
+        return abs(s.pressure) * s.volume * self.st.overlap_ratio_estimate
+
+    def record(self, s: State, kind: str, porosity: float,
+               sliding_mu: float | None = None) -> None:
+        self.history.append({
+            "phase": kind, "step": s.step, "friction_deg": self.deg(),
+            "friction_sliding_deg": self.deg(self.mu if sliding_mu is None else sliding_mu),
+            "porosity": porosity, "porosity_nominal": s.porosity_nominal,
+            "pressure": s.pressure, "pressure_target": self.st.pressure,
+            "coordination_number": s.coordination, "unbalanced_force": s.unbalanced,
+        })
+        log.info("%s: step %d friction %.3g deg porosity %.4f P %.4g Pa Z %.2f unbalanced %.3g",
+                 kind, s.step, self.deg(), porosity, s.pressure, s.coordination, s.unbalanced)
+
+    def _update_elastic(self) -> None:
+        """b of (1 - phi) ~ P^b at fixed structure: affine Hertz gives b = mean delta / r."""
+        b = self.sim.mean_overlap_ratio()
+        if math.isfinite(b) and b > 0:
+            self.elastic_b = b
+
+    def stop_condition(self, phi_stop: float) -> tuple:
+        """fix halt condition: the porosity, corrected to the target pressure, below phi_stop.
+
+        At fixed structure the solid fraction grows like P^b, so the porosity the packing will
+        have at the target pressure is 1 - (1 - phi)(P_target/P)^b; stopping on it (rather
+        than on phi) makes the lock land on the target although the pressure sags while the
+        spheres slide.
+        """
+        off = self.void_offset if self.st.porosity_definition == "void" else 0.0
+        b = self.elastic_b or self.st.overlap_ratio_estimate
+        return ("porosity", phi_stop - off, self.st.pressure, b)
+
+    # ------------------------------------------------------------ phases
+    def compress(self) -> State:
+        """Loose cloud -> load-bearing packing at the target pressure, friction mu0."""
+        st = self.st
+        self.mu = st.friction0
+        self.sim.set_friction(self.mu)
+        # A: fast, always compressing (target far above), until nearly dense or loaded
+        self.phase = "compress"
+        self.sim.set_control(st.pressure, st.rate_gas, st.rate_gas)
+        self.sim.set_pressure_offset(1e6)
+        halt = ("gas", PHI_GAS_END, F_JAM * st.pressure)
+        s = self._run(CHECK_STEPS * 5, halt)
+        while not s.halted:
+            s = self._run(CHECK_STEPS * 5, halt)
+        log.info("compress: step %d, porosity %.4f, P %.4g Pa, Z %.2f", s.step,
+                 s.porosity_nominal, s.pressure, s.coordination)
+        # B: at the settling inertial number until the pressure nears the target
+        self.phase = "approach"
+        self.sim.set_control(st.pressure, 10.0 * st.rate_settle, st.rate_settle)
+        while s.pressure < F_APPROACH * st.pressure or s.coordination < Z_JAM:
+            if s.pressure < F_APPROACH * st.pressure:
+                s = self._run(CHECK_STEPS * 5, ("pressure", F_APPROACH * st.pressure))
+            else:   # pressure there but no network yet (colliding spheres): keep going
+                s = self._run(CHECK_STEPS)
+        log.info("approach: step %d, porosity %.4f, P %.4g Pa, Z %.2f", s.step,
+                 s.porosity_nominal, s.pressure, s.coordination)
+        # C: PI pressure control at the stable gain
+        self.phase = "settle"
+        self.sim.set_control(st.pressure, st.gain_settle, st.rate_settle)
+        self.integral_on, self.integral = True, 0.0
+        s = self.settle(strict=False, stall=True)
+        self.record(s, "settle", self.exact_porosity(s))
+        self._update_elastic()
+        return s
+
+    def reach_target(self, s: State) -> State:
+        """Friction stages (and the pressure, with auto_pressure) until the packing is in
+        strict equilibrium with its porosity within tolerance.
+
+        Before each stage the state is saved; a stage that ends below target - tolerance
+        (the lock came too late) is undone and redone with a gentler friction step and an
+        earlier stop.
+        """
+        st = self.st
+        tol, target = st.porosity_tolerance, st.porosity_target
+        shift, factor = STOP_SHIFT, st.friction_factor
+        level = self.mu                     # the lowest friction the packing has slid at
+        saved: dict[str, Any] | None = None
+        overshoots = 0
+        for _ in range(MAX_ITERATIONS):
+            phi = self.history[-1]["porosity"]
+            if phi < target - tol and level == 0.0 and self.pressure_adjusted:
+                s = self.raise_pressure(s, phi)     # frictionless: the pressure goes back
+                continue
+            if phi < target - tol:
+                if saved is None:
+                    raise TargetUnreachable(
+                        f"porosity {phi:.4f} already at the initial friction "
+                        f"{self.deg(st.friction0):.3g} deg and {st.pressure:.4g} Pa, below the "
+                        f"target {target}: lower packing.pressure, or raise "
+                        "material.friction_deg or material.rolling_friction (targets above "
+                        "~0.42 need rolling resistance, or walls: packing.boundary = 'walls')")
+                overshoots += 1
+                if overshoots > MAX_OVERSHOOTS:
+                    raise DEMError(
+                        f"porosity {phi:.4f} overshoots the target {target} +- {tol} below "
+                        f"friction {self.deg(saved['level']):.3g} deg however small the "
+                        "friction step; raise packing.porosity_tolerance")
+                log.info("overshoot to %.4f: back to friction %.3g deg, smaller step", phi,
+                         self.deg(saved["level"]))
+                shift = min(0.9, shift + 0.5 * (1.0 - shift))
+                factor = math.sqrt(factor)
+                self.sim.restore("stage")
+                self.mu, level = saved["mu"], saved["level"]
+                self.integral_on, self.integral = saved["integral_on"], saved["integral"]
+                self.sim.set_friction(self.mu)
+                self.sim.set_pressure_offset(self.integral if self.integral_on else 0.0)
+                self.history.append(dict(saved["record"], phase="restore", step=self.steps))
+                s = saved["state"]
+                continue
+            if phi > target + tol:
+                if level == 0.0:
+                    if not st.auto_pressure:
+                        raise TargetUnreachable(
+                            f"porosity {phi:.4f} reached with friction 0 at {st.pressure:.4g} "
+                            f"Pa; target {target} needs a higher packing.pressure (try "
+                            f"{_guess_pressure(self)}) or packing.auto_pressure = true")
+                    s = self.raise_pressure(s, phi)
+                    continue
+                self.sim.checkpoint("stage")
+                saved = {"mu": self.mu, "level": level, "integral": self.integral,
+                         "integral_on": self.integral_on, "record": self.history[-1],
+                         "state": s}
+                level = level * factor if level * factor >= MU_ZERO else 0.0
+                s, phi = self._stage(level, target + shift * tol)
+                continue
+            s = self.final(s)
+            if abs(self.history[-1]["porosity"] - target) <= tol:
+                return s
+        raise DEMError(f"no equilibrium at the target porosity {target} +- {tol} after "
+                       f"{MAX_ITERATIONS} stages (last {self.history[-1]['porosity']:.4f}); "
+                       "raise packing.porosity_tolerance")
+
+    def _stage(self, mu: float, phi_stop: float) -> tuple[State, float]:
+        """One friction level. Lock (friction back to mu0, velocities zeroed) when the
+        porosity corrected to the target pressure falls below phi_stop, or when the stage
+        ends inside the tolerance band (a settled-looking packing still creeps at low
+        friction)."""
+        self.phase = "friction"
+        self.mu = mu
+        self.sim.set_friction(mu)
+        # at friction 0 wait for the packing to settle: it is the last chance to reach the target
+        s = self.settle(strict=False, halt=self.stop_condition(phi_stop), stall=mu > 0.0)
+        if s.halted or self.porosity_of(s) <= self.st.porosity_target + self.st.porosity_tolerance:
+            self.phase = "lock"
+            self.mu = self.st.friction0
+            self.sim.set_friction(self.mu)
+            self.sim.quench()
+            self._integral_off() if LOCK_INTEGRAL_OFF else None
+            s = self.settle(strict=False)
+        phi = self.exact_porosity(s)
+        self.record(s, self.phase, phi, sliding_mu=mu)
+        self._update_elastic()
+        return s, phi
+
+    def raise_pressure(self, s: State, phi: float) -> State:
+        """Friction 0 and still too loose: raise the pressure (secant in log P)."""
+        st = self.st
+        tol, target = st.porosity_tolerance, st.porosity_target
+        pts: list[tuple[float, float]] = [(math.log(st.pressure), phi)]
+        while abs(phi - target) > tol:
+            (l2, p2) = pts[-1]
+            if len(pts) >= 2 and pts[-1][1] != pts[-2][1]:
+                (l1, p1) = pts[-2]
+                lnew = l2 + (target - p2) * (l2 - l1) / (p2 - p1)
+            else:   # first step: the elastic estimate d ln(1 - phi) = b d ln P
+                b = self.elastic_b or st.overlap_ratio_estimate
+                lnew = l2 + math.log((1 - target) / (1 - p2)) / max(b, 1e-6)
+            lnew = min(max(lnew, l2 - math.log(AUTO_MAX_FACTOR)), l2 + math.log(AUTO_MAX_FACTOR))
+            pnew = math.exp(lnew)
+            if pnew > AUTO_MAX_PRESSURE_RATIO * st.youngs_modulus:
+                raise TargetUnreachable(
+                    f"porosity {phi:.4f} at friction 0 and pressure {st.pressure:.4g} Pa; "
+                    f"target {target} would need more than {AUTO_MAX_PRESSURE_RATIO} x E: the "
+                    "particles are too stiff for this target; lower material.youngs_modulus "
+                    "or raise packing.porosity")
+            if len(pts) > AUTO_MAX_STEPS:
+                raise TargetUnreachable(
+                    f"auto_pressure did not converge: porosity {phi:.4f} at {st.pressure:.4g}"
+                    f" Pa (target {target} +- {tol}); set packing.pressure by hand")
+            log.info("auto_pressure: %.4g Pa -> %.4g Pa (porosity %.4f)", st.pressure, pnew, phi)
+            st.pressure = pnew
+            update_rates(st)
+            self.phase = "auto_pressure"
+            self.pressure_adjusted = True
+            self.sim.set_control(st.pressure, st.gain_settle, st.rate_settle)
+            self.integral_on, self.integral = True, 0.0
+            s = self.settle(strict=False)
+            phi = self.exact_porosity(s)
+            self.record(s, "auto_pressure", phi)
+            self._update_elastic()
+            pts.append((math.log(pnew), phi))
+        return s
+
+    def _integral_off(self) -> None:
+        """Periodic box: the controller's pressure is the confining pressure, drop the
+        integral term. Walls: the confining pressure is the wall pressure, which differs from
+        the contact virial the controller sees by the wall contacts: keep it."""
+        if self.st.boundary == "walls":
+            return
+        self.integral_on, self.integral = False, 0.0
+        self.sim.set_pressure_offset(0.0)
+
+    def final(self, s: State) -> State:
+        self.phase = "equilibrium"
+        self._integral_off()
+        if not self.settled(s, strict=True):
+            s = self.settle(strict=True)
+        phi = self.exact_porosity(s)
+        self.record(s, "equilibrium", phi)
+        return s
+
+
+def run_protocol(sim: Sim, st: DEMSettings,
+                 progress: Callable[[dict], None] | None = None) -> tuple[State, dict[str, Any]]:
+    """Run the whole compaction; returns the final state and the run report."""
+    loop = Loop(sim, st, progress)
+    p0 = st.pressure
+    s = loop.compress()
+    s = loop.reach_target(s)
+    rep = {
+        "steps": loop.steps, "converged": True,
+        "friction_final_deg": loop.deg(),
+        "friction_sliding_deg": min(h["friction_sliding_deg"] for h in loop.history),
+        "pressure_initial": p0, "pressure_target": st.pressure,
+        "stages": loop.history,
+        "wall_time_protocol_s": time.perf_counter() - loop.t0,
+    }
+    return s, rep
+
+
+def _guess_pressure(loop: Loop) -> str:
+    """Pressure that would bring the porosity to the target at friction 0, from the
+    elastic scaling (1 - phi) ~ P^b measured on the last stage (b ~ mean overlap / radius)."""
+    st = loop.st
+    phi = loop.history[-1]["porosity"]
+    b = loop.elastic_b or st.overlap_ratio_estimate
+    p = st.pressure * ((1 - st.porosity_target) / (1 - phi)) ** (1.0 / max(b, 1e-6))
+    if not p < AUTO_MAX_PRESSURE_RATIO * st.youngs_modulus:
+        return (f"more than {AUTO_MAX_PRESSURE_RATIO} x E = "
+                f"{AUTO_MAX_PRESSURE_RATIO * st.youngs_modulus:.3g} Pa: too stiff for this "
+                "target")
+    return f"~{p:.3g} Pa"
