@@ -12,6 +12,12 @@ Units that are neither reservoir nor internal (e.g. touching a lateral wall, or 
 stricter one-layer exclusion) take part in the invasion but are not counted in saturation.
 pore_isolated marks units that no path of open throats (radius > 0) links to any reservoir:
 they keep their initial phase for ever.
+
+Sphere ids: `pore_spheres` / `throat_spheres` index the packing; a negative id is a wall
+(walled packings only): -1 - (2 * axis + (0 lower, 1 upper)), e.g. -5 the bottom wall z = lower.
+`pore_shift` gives each vertex's periodic image (position = wrapped position + shift * box
+lengths); duplicated rows of a z-periodic column carry the extra +-1 along z.
+Build with `granpore.network.build_network`; `network_summary` gives the CLI summary.
 """
 
 from __future__ import annotations
@@ -48,10 +54,13 @@ class PoreNetwork:
     pore_centre: np.ndarray | None = None        # (M, 3) a point of each unit [m]
     throat_centre: np.ndarray | None = None      # (T, 3) [m]
     throat_area: np.ndarray | None = None        # (T,) void area of the facet [m^2]
+    pore_shift: np.ndarray | None = None         # (M, 4, 3) int8 image shift of each vertex
+    #   (vertex position = wrapped packing position + shift * box lengths; walls: 0)
+    hidden_spheres: np.ndarray | None = None     # (H,) ids of spheres with an empty power cell
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        ints = {"pore_spheres", "throat_pores", "throat_spheres"}
+        ints = {"pore_spheres", "throat_pores", "throat_spheres", "hidden_spheres"}
         bools = {"pore_internal", "pore_top", "pore_bottom", "pore_isolated"}
         for f in fields(self):
             if f.name == "metadata":
@@ -59,7 +68,8 @@ class PoreNetwork:
             v = getattr(self, f.name)
             if v is None:
                 continue
-            dtype = np.int64 if f.name in ints else bool if f.name in bools else np.float64
+            dtype = (np.int64 if f.name in ints else bool if f.name in bools
+                     else np.int8 if f.name == "pore_shift" else np.float64)
             setattr(self, f.name, np.ascontiguousarray(v, dtype=dtype))
         m, t = self.n_pores, self.n_throats
         if self.pore_spheres.shape != (m, 4) or self.throat_pores.shape != (t, 2):
@@ -92,6 +102,19 @@ class PoreNetwork:
             raise NetworkError(f"network has no {name}: build it with "
                                f"build_network(..., {name}=True)")
         return v
+
+    # ------------------------------------------------------------------- exports
+    def to_openpnm(self):
+        """OpenPNM Network (optional dependency openpnm); see export.to_openpnm."""
+        from .export import to_openpnm
+
+        return to_openpnm(self)
+
+    def to_vtk(self, path: str | os.PathLike, packing) -> Path:
+        """Legacy VTK unstructured grid of the units (needs the packing it was built from)."""
+        from .export import to_vtk
+
+        return to_vtk(self, path, packing)
 
     # ---------------------------------------------------------------------- npz
     def save(self, path: str | os.PathLike) -> Path:

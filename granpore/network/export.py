@@ -1,0 +1,131 @@
+"""Exports of a PoreNetwork: OpenPNM network (optional dependency) and a legacy VTK file.
+
+VTK: an unstructured grid (ASCII legacy format, readable by ParaView and meshio) with one cell
+per pore unit: a tetrahedron (VTK_TETRA) for ordinary units, a wedge (VTK_WEDGE) for prisms
+on a wall, a hexahedron (VTK_HEXAHEDRON) for edge and corner wall units. Cell data: volume,
+inscribed radius, roles, isolation. Vertex coordinates come from the packing (wrapped, as the
+network was built) plus each vertex's image shift; wall vertices are projected onto the wall.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_path
+from .core import NetworkError
+
+
+def to_openpnm(network):
+    """OpenPNM Network: pore.coords (unit centres), throat.conns, pore/throat diameters
+    (2 r_i, 2 r_ij), pore.volume, throat.area, labels pore.top / pore.bottom / pore.internal
+    / pore.isolated. Units: SI."""
+    try:
+        import openpnm as op
+    except ImportError as exc:  # pragma: no cover - optional dependency
+        raise NetworkError("to_openpnm: the optional dependency 'openpnm' is not installed "
+                           "(pip install openpnm)") from exc
+    if network.pore_centre is None:
+        raise NetworkError("to_openpnm: network has no pore_centre")
+    pn = op.network.Network(coords=network.pore_centre, conns=network.throat_pores)
+    pn["pore.volume"] = network.pore_volume
+    if network.pore_radius is not None:
+        pn["pore.diameter"] = 2.0 * network.pore_radius
+    pn["throat.diameter"] = 2.0 * network.throat_radius
+    if network.throat_radius_msp is not None:
+        pn["throat.msp_radius"] = network.throat_radius_msp
+    if network.throat_area is not None:
+        pn["throat.area"] = network.throat_area
+    for name in ("top", "bottom", "internal", "isolated"):
+        v = getattr(network, f"pore_{name}")
+        if v is not None:
+            pn[f"pore.{name}"] = np.asarray(v, bool)
+    return pn
+
+
+def unit_cells(network, packing):
+    """Points (P,3) and cells (list of (vtk type, (K, n) point indices)) of the units."""
+    pk = packing.wrapped()
+    ids = network.pore_spheres
+    sh = network.pore_shift if network.pore_shift is not None else np.zeros(ids.shape + (3,),
+                                                                           np.int8)
+    if ids.size and ids.max() >= pk.n:
+        raise NetworkError(f"packing: {pk.n} spheres, but the network uses sphere id "
+                           f"{int(ids.max())}: not the packing it was built from")
+    nwall = (ids < 0).sum(1)
+    pts_all, cells = [], []
+    base = 0
+
+    def vpos(col, rows):
+        i = ids[rows, col]
+        return pk.positions[np.maximum(i, 0)] + sh[rows, col] * pk.lengths
+
+    def proj(p, wcode):
+        q = p.copy()
+        axis = wcode // 2
+        val = np.where(wcode % 2 == 1, pk.upper[axis], pk.lower[axis])
+        q[np.arange(len(q)), axis] = val
+        return q
+
+    for kind, vtk_type in ((0, 10), (1, 13), (2, 12), (3, 12)):
+        rows = np.flatnonzero(nwall == kind)
+        if rows.size == 0:
+            continue
+        if kind == 0:
+            pts = np.stack([vpos(k, rows) for k in range(4)], 1)
+        elif kind == 1:
+            w = -1 - ids[rows, 3]
+            p = [vpos(k, rows) for k in range(3)]
+            pts = np.stack(p + [proj(q, w) for q in p], 1)
+        elif kind == 2:
+            w1, w2 = -1 - ids[rows, 2], -1 - ids[rows, 3]
+            a, b = vpos(0, rows), vpos(1, rows)
+            # hexahedron: bottom quad (a, pi1 a, pi12 a, pi2 a), top the same for b
+            pts = np.stack([a, proj(a, w1), proj(proj(a, w1), w2), proj(a, w2),
+                            b, proj(b, w1), proj(proj(b, w1), w2), proj(b, w2)], 1)
+        else:
+            w1, w2, w3 = (-1 - ids[rows, k] for k in (1, 2, 3))
+            a = vpos(0, rows)
+            p1, p2 = proj(a, w1), proj(a, w2)
+            p12 = proj(p1, w2)
+            pts = np.stack([a, p1, p12, p2, proj(a, w3), proj(p1, w3), proj(p12, w3),
+                            proj(p2, w3)], 1)
+        n = pts.shape[1]
+        pts_all.append(pts.reshape(-1, 3))
+        cells.append((vtk_type, rows, base + np.arange(rows.size * n).reshape(rows.size, n)))
+        base += rows.size * n
+    return np.concatenate(pts_all) if pts_all else np.zeros((0, 3)), cells
+
+
+def to_vtk(network, path: str | os.PathLike, packing) -> Path:
+    """Write the units as a legacy ASCII VTK unstructured grid (atomic write)."""
+    path = Path(path)
+    pts, cells = unit_cells(network, packing)
+    order = np.concatenate([c[1] for c in cells]) if cells else np.zeros(0, int)
+    ncell = len(order)
+    size = sum(c[2].shape[0] * (c[2].shape[1] + 1) for c in cells)
+    data = {"volume": network.pore_volume, "internal": network.pore_internal.astype(int),
+            "top": network.pore_top.astype(int), "bottom": network.pore_bottom.astype(int)}
+    if network.pore_radius is not None:
+        data["pore_radius"] = network.pore_radius
+    if network.pore_isolated is not None:
+        data["isolated"] = network.pore_isolated.astype(int)
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
+        fh.write("# vtk DataFile Version 3.0\ngranpore pore units\nASCII\n"
+                 "DATASET UNSTRUCTURED_GRID\n")
+        fh.write(f"POINTS {len(pts)} double\n")
+        np.savetxt(fh, pts, fmt="%.17g")
+        fh.write(f"CELLS {ncell} {size}\n")
+        for _, _, conn in cells:
+            np.savetxt(fh, np.column_stack([np.full(len(conn), conn.shape[1]), conn]),
+                       fmt="%d")
+        fh.write(f"CELL_TYPES {ncell}\n")
+        for t, rows, _ in cells:
+            np.savetxt(fh, np.full(len(rows), t), fmt="%d")
+        fh.write(f"CELL_DATA {ncell}\n")
+        for name, v in data.items():
+            fh.write(f"SCALARS {name} double 1\nLOOKUP_TABLE default\n")
+            np.savetxt(fh, np.asarray(v, float)[order], fmt="%.17g")
+    return path

@@ -1,0 +1,285 @@
+"""Regular (weighted Delaunay) triangulation of a sphere packing, periodic where the box is.
+
+Method
+* Lift each centre x (weight r^2) to (x, |x|^2 - r^2) in 4-D and keep the lower facets of the
+  convex hull (scipy ConvexHull = Qhull, options 'Qbb Qt', never 'QJ'). Coordinates are
+  centred on the box and scaled by its half size before lifting.
+* Ties (cospherical points in exact lattices) are broken by a symbolic-style perturbation of
+  the weights: w_i -> w_i - delta * u_i with u_i in [0, 1) a fixed pseudo-random function of
+  the sphere's canonical rank (its place in the lexicographic order of (x, y, z, r)), delta =
+  1e-7 of the mean scaled r^2. Images share their sphere's u_i, so the perturbed point set is
+  exactly periodic and its regular triangulation is unique and periodic: no flat tetrahedra,
+  and the result does not depend on the input order (points are also fed to Qhull in
+  canonical order). Geometry is always computed with the true radii.
+* Periodic axes: images of the spheres within a skin of each face. Each tetrahedron is kept
+  once: the copy whose orthocentre (power centre) lies in [lower, upper); the orthocentre is
+  computed from vertex differences that are identical for all copies, so exactly one copy
+  wins. The skin is a correctness condition, checked after the fact: a kept tetrahedron with
+  orthocentre c and orthoradius^2 rho^2 is exact when sqrt(max(rho^2,0) + r_max^2) <= skin +
+  dist(c, box faces); otherwise the skin is enlarged and the hull rebuilt.
+* Non-periodic axes (walls): tetrahedra whose orthocentre lies inside the box along that axis
+  are the exact ones (mirror images across the wall would not change them); the space between
+  them and the wall is filled by wall units (see `walls.py`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from ..packing.core import Packing
+from .core import NetworkError
+
+PERTURBATION = 1e-7
+_PERT_SEED = 20160901
+
+
+@dataclass
+class Triangulation:
+    """Kept tetrahedra of the (periodic) regular triangulation.
+
+    tets (M,4) sphere ids, shifts (M,4,3) int8 image shift of each vertex in box lengths
+    (vertex position = wrapped position + shift * lengths), neighbours (M,4) (unit across the
+    face opposite each vertex, -1 at a wall), nshift (M,4,3) int8 translation (box lengths)
+    from this unit's frame to the neighbour's frame, orthocentre (M,3), ortho2 (M,).
+    """
+
+    packing: Packing              # wrapped copy
+    rank: np.ndarray
+    tets: np.ndarray
+    shifts: np.ndarray
+    neighbours: np.ndarray
+    nshift: np.ndarray
+    orthocentre: np.ndarray
+    ortho2: np.ndarray
+    hidden: np.ndarray
+    skin: float
+    timings: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    def vertices(self) -> np.ndarray:
+        """(M,4,3) vertex coordinates of each unit in its own frame [m]."""
+        p = self.packing
+        return p.positions[self.tets] + self.shifts * p.lengths
+
+
+def canonical_rank(packing: Packing) -> np.ndarray:
+    """Rank of each sphere in the lexicographic order of (x, y, z, r) (wrapped positions)."""
+    x, r = packing.positions, packing.radii
+    order = np.lexsort((r, x[:, 2], x[:, 1], x[:, 0]))
+    rank = np.empty(packing.n, np.int64)
+    rank[order] = np.arange(packing.n)
+    return rank
+
+
+def _images(packing: Packing, skin: float):
+    """Originals plus periodic images within `skin` of the faces: ids, shifts (int8)."""
+    x = packing.positions
+    lo, L = packing.lower, packing.lengths
+    ids = np.arange(packing.n)
+    sh = np.zeros((packing.n, 3), np.int8)
+    for a in range(3):
+        if not packing.periodic[a]:
+            continue
+        if skin > 4 * L[a]:
+            raise NetworkError(f"box length {L[a]:.6g} m along axis {a} is too small for the "
+                               f"periodic skin {skin:.6g} m")
+        base_ids, base_sh = ids, sh
+        pos_a = x[base_ids, a] + base_sh[:, a] * L[a]
+        new_ids, new_sh = [base_ids], [base_sh]
+        k = 1
+        while (k - 1) * L[a] < skin:
+            for sgn in (1, -1):
+                pa = pos_a + sgn * k * L[a]
+                m = (pa >= lo[a] - skin) & (pa < lo[a] + L[a] + skin)
+                if np.any(m):
+                    s = base_sh[m].copy()
+                    s[:, a] += sgn * k
+                    new_ids.append(base_ids[m])
+                    new_sh.append(s)
+            k += 1
+        ids = np.concatenate(new_ids)
+        sh = np.concatenate(new_sh)
+    return ids, sh
+
+
+def _lower_hull(pts4: np.ndarray):
+    """Lower facets of the 4-D hull: simplices (F,4) and neighbours (F,4) (-1: not lower)."""
+    hull = ConvexHull(pts4, qhull_options="Qbb Qt")
+    low = hull.equations[:, 3] < -1e-12
+    simp = hull.simplices[low].astype(np.int64)
+    idx = np.full(len(low), -1, np.int64)
+    idx[low] = np.arange(int(low.sum()))
+    nbr = idx[hull.neighbors[low]]
+    del hull
+    return simp, nbr
+
+
+def _orthocentres(e: np.ndarray, w: np.ndarray):
+    """Power centre relative to vertex 0 and ortho radius^2 for vertex offsets e (M,3,3)
+    (vertex k - vertex 0) and weights w (M,4) (r^2, possibly perturbed)."""
+    b = np.einsum("mki,mki->mk", e, e) - w[:, 1:] + w[:, :1]
+    c23 = np.cross(e[:, 1], e[:, 2])
+    c31 = np.cross(e[:, 2], e[:, 0])
+    c12 = np.cross(e[:, 0], e[:, 1])
+    det = np.einsum("mi,mi->m", e[:, 0], c23)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = (b[:, 0, None] * c23 + b[:, 1, None] * c31 + b[:, 2, None] * c12) / (2 * det[:, None])
+    rho2 = np.einsum("mi,mi->m", c, c) - w[:, 0]
+    return c, rho2, det
+
+
+def regular_triangulation(packing: Packing, skin: float | None = None,
+                          perturbation: float = PERTURBATION) -> Triangulation:
+    """Regular triangulation of `packing` (see module docstring). Raises NetworkError when the
+    triangulation cannot be made consistent."""
+    t0 = time.perf_counter()
+    pk = packing.wrapped()
+    n = pk.n
+    if n < 5:
+        raise NetworkError(f"packing: {n} spheres, at least 5 needed for a triangulation")
+    x, r = pk.positions, pk.radii
+    L, lo = pk.lengths, pk.lower
+    per = np.array(pk.periodic)
+    rank = canonical_rank(pk)
+    rng = np.random.default_rng(_PERT_SEED)
+    u = rng.random(n)[rank]
+    rmax = float(r.max())
+    if skin is None:
+        # typical requirement: the largest sphere plus a mean one (re-checked below)
+        skin = 1.05 * (rmax + float(r.mean()))
+    timings: dict[str, float] = {}
+    info: dict = {"hull_points": 0, "skin_retries": 0}
+    centre = lo + L / 2.0
+    for _attempt in range(6):
+        ta = time.perf_counter()
+        ids, sh = (_images(pk, skin) if per.any()
+                   else (np.arange(n), np.zeros((n, 3), np.int8)))
+        # canonical order of the hull input: (rank, shift)
+        base = int(2 * np.abs(sh).max() + 1) if sh.size else 1
+        enc = ((sh[:, 0].astype(np.int64) + base // 2) * base
+               + (sh[:, 1] + base // 2)) * base + (sh[:, 2] + base // 2)
+        vkey = rank[ids] * base**3 + enc
+        order = np.argsort(vkey, kind="stable")
+        ids, sh, vkey = ids[order], sh[order], vkey[order]
+        pos = x[ids] + sh * L
+        ext = np.abs(pos - centre).max()
+        scale = float(max(ext, rmax))
+        xs = (pos - centre) / scale
+        rs2 = (r[ids] / scale) ** 2
+        delta = perturbation * float(np.mean(rs2))
+        wl = np.einsum("ij,ij->i", xs, xs) - rs2 + delta * u[ids]
+        timings["images"] = time.perf_counter() - ta
+        ta = time.perf_counter()
+        try:
+            simp, nbr = _lower_hull(np.column_stack([xs, wl]))
+        except Exception as exc:  # Qhull precision errors
+            raise NetworkError(f"Qhull failed on the lifted points: {exc}") from exc
+        timings["hull"] = time.perf_counter() - ta
+        info["hull_points"] = int(len(ids))
+        ta = time.perf_counter()
+        # canonical vertex order, orthocentres (perturbed weights) and the kept copies
+        from ._kernels import select_kernel
+
+        wpert_all = r**2 - delta * u * scale**2
+        perm, c_rel_all, rho2, det, keep = select_kernel(
+            simp, vkey, ids, sh, x, wpert_all, L, lo, per)
+        simp = np.take_along_axis(simp, perm, 1)
+        kept = np.flatnonzero(keep)
+        nbr = np.take_along_axis(nbr[kept], perm[kept], 1)
+        vid, vsh = ids[simp[kept]], sh[simp[kept]]
+        c = x[vid[:, 0]] + c_rel_all[kept] + vsh[:, 0] * L
+        # skin check (periodic axes only)
+        if per.any():
+            remp = np.sqrt(np.maximum(rho2[kept], 0.0) + rmax**2)
+            dface = np.full(len(kept), np.inf)
+            for a in range(3):
+                if per[a]:
+                    dface = np.minimum(dface, np.minimum(c[:, a] - lo[a], lo[a] + L[a] - c[:, a]))
+            need = remp - dface
+            req = float(need.max()) if len(need) else 0.0
+            info["skin_required"] = max(req, 0.0)
+            if req > skin * (1 - 1e-9):
+                info["skin_retries"] += 1
+                skin = 1.1 * req
+                continue
+        timings["select"] = time.perf_counter() - ta
+        break
+    else:
+        raise NetworkError("periodic skin did not converge")
+    ta = time.perf_counter()
+    M = len(kept)
+    tets = vid
+    tsh = vsh
+    kidx = np.full(len(simp), -1, np.int64)
+    kidx[kept] = np.arange(M)
+    nb = np.where(nbr >= 0, kidx[np.maximum(nbr, 0)], -1)
+    nsh = np.zeros((M, 4, 3), np.int8)
+    # faces whose neighbour copy is not the kept one: match by canonical face keys
+    tb, fb = np.nonzero(nb < 0)
+    if per.any() and len(tb):
+        cols = [np.arange(4)[np.arange(4) != f] for f in range(4)]
+        fv = np.array(cols)[fb]
+        fid = np.take_along_axis(tets[tb], fv, 1)             # (B,3)
+        fsh = np.take_along_axis(tsh[tb], fv[..., None], 1)   # (B,3,3)
+        rel = (fsh[:, 1:] - fsh[:, :1]).reshape(-1, 6).astype(np.int64)
+        fr = rank[fid]
+        keys = [rel[:, i] for i in range(5, -1, -1)] + [fr[:, 2], fr[:, 1], fr[:, 0]]
+        o = np.lexsort(keys)
+        K = np.column_stack([fr, rel])[o]
+        same = np.all(K[1:] == K[:-1], axis=1)
+        # every key must appear exactly twice
+        starts = np.flatnonzero(np.concatenate([[True], ~same]))
+        sizes = np.diff(np.concatenate([starts, [len(o)]]))
+        wall_faces = None
+        if np.any(sizes != 2):
+            if per.all():
+                raise NetworkError(
+                    f"inconsistent periodic triangulation: {int(np.sum(sizes != 2))} face "
+                    f"classes not shared by exactly two units (degenerate input?)")
+            # with walls, unmatched faces are wall faces
+            single = starts[sizes == 1]
+            wall_faces = o[single]
+            pairs0 = o[starts[sizes == 2]]
+            pairs1 = o[starts[sizes == 2] + 1]
+        else:
+            pairs0, pairs1 = o[starts], o[starts + 1]
+        if np.any(sizes > 2):
+            raise NetworkError("inconsistent triangulation: a face shared by more than 2 units")
+        ta_, fa_ = tb[pairs0], fb[pairs0]
+        tb_, fb_ = tb[pairs1], fb[pairs1]
+        nb[ta_, fa_] = tb_
+        nb[tb_, fb_] = ta_
+        # translation: vertex 0 of the face in A vs in B
+        sA = fsh[pairs0, 0].astype(np.int16)
+        sB = fsh[pairs1, 0].astype(np.int16)
+        nsh[ta_, fa_] = (sB - sA).astype(np.int8)
+        nsh[tb_, fb_] = (sA - sB).astype(np.int8)
+        del wall_faces
+    hidden = np.flatnonzero(np.bincount(tets.ravel(), minlength=n) == 0)
+    timings["adjacency"] = time.perf_counter() - ta
+    # canonical unit order
+    ta = time.perf_counter()
+    rk = rank[tets]
+    if n < 3_000_000_000:
+        k01 = rk[:, 0] * n + rk[:, 1]
+        k23 = rk[:, 2] * n + rk[:, 3]
+        ks = ((tsh[:, 0, 0].astype(np.int64) * 64 + tsh[:, 0, 1]) * 64 + tsh[:, 0, 2])
+        o = np.lexsort((ks, k23, k01))
+    else:  # pragma: no cover - beyond int64 packing
+        o = np.lexsort((tsh[:, 0, 2], tsh[:, 0, 1], tsh[:, 0, 0],
+                        rk[:, 3], rk[:, 2], rk[:, 1], rk[:, 0]))
+    inv = np.empty(M, np.int64)
+    inv[o] = np.arange(M)
+    tets, tsh, nb, nsh, c = tets[o], tsh[o], nb[o], nsh[o], c[o]
+    nb = np.where(nb >= 0, inv[np.maximum(nb, 0)], -1)
+    rho2k = rho2[kept][o]
+    detk = det[kept]
+    timings["order"] = time.perf_counter() - ta
+    timings["total"] = time.perf_counter() - t0
+    info["n_flat"] = int(np.sum(np.abs(detk) <= 1e-14 * np.abs(detk).max()))
+    return Triangulation(pk, rank, tets, tsh, nb, nsh, c, rho2k, hidden, float(skin),
+                         timings, info)

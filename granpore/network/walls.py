@@ -1,0 +1,549 @@
+"""Walled (non-periodic) axes: wall units between the tetrahedra and the flat walls.
+
+Method (equivalent to mirror images across each wall, done without building them): mirror
+images never change a tetrahedron whose orthocentre is inside the box, so those are kept from
+the triangulation of the real spheres (plus periodic images on periodic axes). In the mirrored
+triangulation the rest of the box is filled by cells centred on the walls; their halves inside
+the box are the wall units, with a wall as a fourth 'vertex', as in Yade's pore-unit code:
+  prism  (p, q, r, W):     region between triangle pqr and its projection on wall W,
+  edge   (p, q, W1, W2):   where two walls meet (p, q and their projections on both walls),
+  corner (p, W1, W2, W3):  the box corner cuboid between sphere centre p and the corner.
+A prism sits on every face of a kept tetrahedron whose dual power edge leaves the box through
+a wall; prisms sharing (p, q, W) are neighbours, unmatched ones meet an edge unit, unmatched
+edge faces a corner unit. In `pore_spheres` a wall is coded -1 - w with w = 2 axis + (0 lower,
+1 upper). Geometry: volumes from the region's boundary triangles; ball ∩ region exact
+(solid-angle sectors minus the parts beyond the faces: beyond a wall the solid is outside the
+box, beyond a face it is handed to the neighbour); pair lenses by dihedral angle; throat
+circles tangent to two circles and the wall line (or one circle and two lines, closed form);
+inscribed spheres tangent to the spheres and the walls (same light-cone solver). Units on the
+z walls are the reservoirs (bottom water, top air); units on lateral walls are boundary units
+(not counted in saturation; lateral walls are no-flow: they have no throat).
+MS-P radius of a throat with a wall: r_ij / 2 (same entry pressure as the inscribed circle).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..packing.contacts import lens_volume
+from ..packing.core import Packing
+from . import geometry as geo
+from .build import FACE_VERTS, SATURATION_REGIONS, _throats, unit_void_volumes
+from .core import NetworkError, PoreNetwork
+from .triangulation import regular_triangulation
+
+# triangle templates into each unit type's point list, with the face label (omitted vertex
+# index, or -1 for a wall face)
+_PRISM = ([(0, 1, 2), (1, 2, 5), (1, 5, 4), (0, 2, 5), (0, 5, 3), (0, 1, 4), (0, 4, 3),
+           (3, 4, 5)], [3, 0, 0, 1, 1, 2, 2, -1])
+_EDGE = ([(0, 1, 5), (0, 5, 4), (0, 1, 3), (0, 3, 2), (1, 3, 7), (1, 7, 5), (0, 2, 6),
+          (0, 6, 4), (2, 3, 7), (2, 7, 6), (4, 5, 7), (4, 7, 6)],
+         [2, 2, 3, 3, 0, 0, 1, 1, -1, -1, -1, -1])
+_CORNER = ([(0, 1, 4), (0, 4, 2), (0, 1, 5), (0, 5, 3), (0, 2, 6), (0, 6, 3), (1, 4, 7),
+            (1, 7, 5), (2, 4, 7), (2, 7, 6), (3, 5, 7), (3, 7, 6)],
+           [3, 3, 2, 2, 1, 1, -1, -1, -1, -1, -1, -1])
+
+
+def _wall_plane(pk: Packing, w: np.ndarray):
+    """Inward unit normal and a point's coordinate for wall codes w (0..5)."""
+    axis = w // 2
+    upper = w % 2 == 1
+    n = np.zeros((len(w), 3))
+    n[np.arange(len(w)), axis] = np.where(upper, -1.0, 1.0)
+    off = np.where(upper, pk.upper[axis], pk.lower[axis])
+    return n, axis, off
+
+
+def _project(x: np.ndarray, walls: list[np.ndarray], pk: Packing) -> np.ndarray:
+    y = x.copy()
+    for w in walls:
+        axis = w // 2
+        val = np.where(w % 2 == 1, pk.upper[axis], pk.lower[axis])
+        y[np.arange(len(y)), axis] = val
+    return y
+
+
+def _dist_to_wall(x, w, pk):
+    n, axis, off = _wall_plane(pk, w)
+    return np.abs(x[np.arange(len(x)), axis] - off)
+
+
+def _match(keys: np.ndarray):
+    """Group identical rows: returns (pairs (K,2), singles (S,)) of row indices."""
+    if len(keys) == 0:
+        return np.empty((0, 2), np.int64), np.empty(0, np.int64)
+    o = np.lexsort(keys.T[::-1])
+    K = keys[o]
+    same = np.all(K[1:] == K[:-1], axis=1)
+    starts = np.flatnonzero(np.concatenate([[True], ~same]))
+    sizes = np.diff(np.concatenate([starts, [len(o)]]))
+    if np.any(sizes > 2):
+        raise NetworkError("inconsistent wall units: a face shared by more than two units")
+    pairs = np.column_stack([o[starts[sizes == 2]], o[starts[sizes == 2] + 1]])
+    return pairs, o[starts[sizes == 1]]
+
+
+def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = False,
+                 saturation_region: str = "internal") -> PoreNetwork:
+    """Network of a packing with walls on its non-periodic axes (see module docstring)."""
+    if saturation_region not in SATURATION_REGIONS:
+        raise NetworkError(f"saturation_region: {saturation_region!r}, allowed: "
+                           f"{list(SATURATION_REGIONS)}")
+    if packing.periodic[2] and not (packing.periodic[0] and packing.periodic[1]):
+        raise NetworkError("periodic: z periodic with lateral walls is not supported; "
+                           "use walls on z (reservoir faces) or a fully periodic box")
+    t_all = time.perf_counter()
+    times: dict[str, float] = {}
+    t0 = time.perf_counter()
+    tri = regular_triangulation(packing)
+    times["triangulation"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pk = tri.packing
+    x, rad, L = pk.positions, pk.radii, pk.lengths
+    rank = tri.rank
+    M = len(tri.tets)
+    X = tri.vertices()
+    # ------------------------------------------------------------ prisms on wall faces
+    tb, fb = np.nonzero(tri.neighbours < 0)
+    fv = FACE_VERTS[fb]
+    pid = np.take_along_axis(tri.tets[tb], fv, 1)
+    psh = np.take_along_axis(tri.shifts[tb], fv[..., None], 1)
+    px = np.take_along_axis(X[tb], fv[..., None], 1)
+    opp = X[tb, fb]
+    nrm = np.cross(px[:, 1] - px[:, 0], px[:, 2] - px[:, 0])
+    nrm *= np.where(np.einsum("ij,ij->i", nrm, opp - px[:, 0]) > 0, -1.0, 1.0)[:, None]
+    c = tri.orthocentre[tb]
+    tmin = np.full(len(tb), np.inf)
+    wcode = np.full(len(tb), -1)
+    for a in range(3):
+        if pk.periodic[a]:
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tu = np.where(nrm[:, a] > 0, (pk.upper[a] - c[:, a]) / nrm[:, a],
+                          np.where(nrm[:, a] < 0, (pk.lower[a] - c[:, a]) / nrm[:, a], np.inf))
+        better = tu < tmin
+        tmin = np.where(better, tu, tmin)
+        wcode = np.where(better, 2 * a + (nrm[:, a] > 0), wcode)
+    if np.any(wcode < 0):
+        raise NetworkError("a boundary face of the triangulation meets no wall")
+    P = len(tb)
+    prism_units = M + np.arange(P)
+    # ---------------------------------------------------------- prism-prism matching
+    def two_sphere_keys(ids, shs, extra):
+        ra = rank[ids]
+        sw = ra[:, 0] > ra[:, 1]
+        a_ = np.where(sw, ids[:, 1], ids[:, 0])
+        b_ = np.where(sw, ids[:, 0], ids[:, 1])
+        sa = np.where(sw[:, None], shs[:, 1], shs[:, 0]).astype(np.int64)
+        sb = np.where(sw[:, None], shs[:, 0], shs[:, 1]).astype(np.int64)
+        return np.column_stack([rank[a_], rank[b_], sb - sa, extra]), a_, sa
+
+    rows_u, rows_f, rows_ids, rows_sh, rows_w = [], [], [], [], []
+    for k in range(3):       # face omitting sphere k of the prism: the other two + W
+        o = [i for i in range(3) if i != k]
+        rows_u.append(prism_units)
+        rows_f.append(np.full(P, k))
+        rows_ids.append(pid[:, o])
+        rows_sh.append(psh[:, o])
+        rows_w.append(wcode)
+    fu = np.concatenate(rows_u)
+    ff = np.concatenate(rows_f)
+    fids = np.concatenate(rows_ids)
+    fsh = np.concatenate(rows_sh)
+    fw = np.concatenate(rows_w)
+    keys, ka, ksa = two_sphere_keys(fids, fsh, fw[:, None])
+    pairs, singles = _match(keys)
+    # faces (unit, face, unit, face, translation) collected here
+    links = [(fu[pairs[:, 0]], ff[pairs[:, 0]], fu[pairs[:, 1]], ff[pairs[:, 1]],
+              ksa[pairs[:, 1]] - ksa[pairs[:, 0]])]
+    # ------------------------------------------------------------------ edge units
+    sk, _, _ = two_sphere_keys(fids[singles], fsh[singles], np.zeros((len(singles), 1), int))
+    epairs, eleft = _match(sk[:, :5])
+    if len(eleft):
+        raise NetworkError("inconsistent wall units: unmatched prism face (box too small?)")
+    E = len(epairs)
+    e1, e2 = singles[epairs[:, 0]], singles[epairs[:, 1]]
+    edge_units = M + P + np.arange(E)
+    # edge unit vertices: (a, b, W1, W2) with a, b in the frame of the first prism face
+    eids = fids[e1]
+    esh = fsh[e1]
+    ew1, ew2 = fw[e1], fw[e2]
+    if np.any(ew1 // 2 == ew2 // 2):
+        raise NetworkError("box too small: a pore unit touches two opposite walls")
+    # face omitting W1 (index 2) is (a, b, W2) -> the prism of e2; omitting W2 -> prism of e1
+    links.append((edge_units, np.full(E, 3), fu[e1], ff[e1], np.zeros((E, 3), np.int64)))
+    tr2 = ksa[e2] - ksa[e1]
+    links.append((edge_units, np.full(E, 2), fu[e2], ff[e2], tr2))
+    # faces omitting a (0) -> (b, W1, W2) and omitting b (1) -> (a, W1, W2)
+    wlo, whi = np.minimum(ew1, ew2), np.maximum(ew1, ew2)
+    cu, cf, cid, csh, cw = [], [], [], [], []
+    for k in range(2):
+        cu.append(edge_units)
+        cf.append(np.full(E, k))
+        cid.append(eids[:, 1 - k])
+        csh.append(esh[:, 1 - k])
+        cw.append(np.column_stack([wlo, whi]))
+    cu, cf = np.concatenate(cu), np.concatenate(cf)
+    cid, csh, cw = np.concatenate(cid), np.concatenate(csh).astype(np.int64), np.concatenate(cw)
+    ckeys = np.column_stack([rank[cid], cw])
+    cpairs, cleft = _match(ckeys)
+    links.append((cu[cpairs[:, 0]], cf[cpairs[:, 0]], cu[cpairs[:, 1]], cf[cpairs[:, 1]],
+                  csh[cpairs[:, 1]] - csh[cpairs[:, 0]]))
+    # ---------------------------------------------------------------- corner units
+    kc = np.column_stack([rank[cid[cleft]], csh[cleft]])
+    o = np.lexsort(kc.T[::-1])
+    kco = kc[o]
+    newgrp = np.concatenate([[True], np.any(kco[1:] != kco[:-1], axis=1)])[:len(kco)]
+    gid = np.cumsum(newgrp) - 1
+    C = int(gid.max() + 1) if len(gid) else 0
+    corner_units = M + P + E + np.arange(C)
+    cl = cleft[o]
+    if C and np.any(np.bincount(gid, minlength=C) != 3):
+        raise NetworkError("inconsistent wall units at a box corner")
+    corner_id = np.zeros(C, np.int64)
+    corner_sh = np.zeros((C, 3), np.int64)
+    corner_w = np.zeros((C, 3), np.int64)
+    if C:
+        corner_id[gid] = cid[cl]
+        corner_sh[gid] = csh[cl]
+        allw = cw[cl]
+        wsets = np.zeros((C, 6), bool)
+        wsets[gid, allw[:, 0]] = True
+        wsets[gid, allw[:, 1]] = True
+        corner_w = np.stack([np.flatnonzero(row) for row in wsets]) if C else corner_w
+        # face of the corner omitting wall k (index 1 + k) is (p, other two walls)
+        for j, e in enumerate(cl):
+            pair = cw[e]
+            miss = [k for k in range(3) if corner_w[gid[j], k] not in pair][0]
+            links.append((np.array([corner_units[gid[j]]]), np.array([1 + miss]),
+                          np.array([cu[e]]), np.array([cf[e]]),
+                          (csh[e] - corner_sh[gid[j]])[None]))
+    U = M + P + E + C
+    # ------------------------------------------------------------- neighbour table
+    nb = np.full((U, 4), -1, np.int64)
+    nsh = np.zeros((U, 4, 3), np.int8)
+    nb[:M] = tri.neighbours
+    nsh[:M] = tri.nshift
+    nb[tb, fb] = prism_units
+    nb[prism_units, 3] = tb
+    for (ua, fa, ub, fb_, t) in links:
+        nb[ua, fa] = ub
+        nb[ub, fb_] = ua
+        nsh[ua, fa] = t
+        nsh[ub, fb_] = -t
+    # -------------------------------------------------------------- unit vertices
+    ids = np.full((U, 4), -1, np.int64)
+    sh = np.zeros((U, 4, 3), np.int8)
+    ids[:M], sh[:M] = tri.tets, tri.shifts
+    ids[M:M + P, :3], sh[M:M + P, :3] = pid, psh
+    ids[M:M + P, 3] = -1 - wcode
+    ids[M + P:M + P + E, :2], sh[M + P:M + P + E, :2] = eids, esh
+    ids[M + P:M + P + E, 2], ids[M + P:M + P + E, 3] = -1 - ew1, -1 - ew2
+    if C:
+        ids[M + P + E:, 0] = corner_id
+        sh[M + P + E:, 0] = corner_sh
+        ids[M + P + E:, 1:] = -1 - corner_w
+    times["wall_units"] = time.perf_counter() - t0
+    # ------------------------------------------------------------------ geometry
+    t0 = time.perf_counter()
+    R = rad[tri.tets]
+    void_t, vinfo = unit_void_volumes(tri, X, R)   # excess across wall faces: handed below
+    _, _, excess, _ = geo.tet_solids(X, R)
+    void = np.zeros(U)
+    void[:M] = void_t
+    received = np.zeros(U)
+    mi, ki = np.nonzero(excess > 0)
+    tgt = nb[mi, ki]
+    sel = tgt >= M
+    np.add.at(received, tgt[sel], excess[mi[sel], ki[sel]])
+    pos = lambda i, s: x[i] + s * L  # noqa: E731
+    W_vol, W_solid = [], []
+    groups = []
+    if P:
+        pts = np.stack([px[:, 0], px[:, 1], px[:, 2]] + [_project(px[:, k], [wcode], pk)
+                                                         for k in range(3)], 1)
+        groups.append((prism_units, pts, _PRISM, [0, 1, 2], [ids[M:M + P, 3]]))
+    if E:
+        a, b = pos(eids[:, 0], esh[:, 0]), pos(eids[:, 1], esh[:, 1])
+        pts = np.stack([a, b, _project(a, [ew1], pk), _project(b, [ew1], pk),
+                        _project(a, [ew2], pk), _project(b, [ew2], pk),
+                        _project(a, [ew1, ew2], pk), _project(b, [ew1, ew2], pk)], 1)
+        groups.append((edge_units, pts, _EDGE, [0, 1], None))
+    if C:
+        p0 = pos(corner_id, corner_sh)
+        w1, w2, w3 = corner_w[:, 0], corner_w[:, 1], corner_w[:, 2]
+        pts = np.stack([p0, _project(p0, [w1], pk), _project(p0, [w2], pk),
+                        _project(p0, [w3], pk), _project(p0, [w1, w2], pk),
+                        _project(p0, [w1, w3], pk), _project(p0, [w2, w3], pk),
+                        _project(p0, [w1, w2, w3], pk)], 1)
+        groups.append((corner_units, pts, _CORNER, [0], None))
+    scale = float(rad.mean())
+    for units, pts, (tris, labels), sph, _ in groups:
+        tris = np.array(tris)
+        labels = np.array(labels)
+        o_ = pts.mean(1)
+        T = pts[:, tris]                                        # (G, K, 3, 3)
+        vol = np.abs(np.einsum("gki,gki->gk", T[:, :, 0] - o_[:, None], np.cross(
+            T[:, :, 1] - o_[:, None], T[:, :, 2] - o_[:, None]))).sum(1) / 6.0
+        solid = np.zeros(len(units))
+        for k in sph:
+            ck = pts[:, k]
+            rk = rad[ids[units, k]]
+            for t_i, tv in enumerate(tris):
+                if k in tv:
+                    continue
+                tt = T[:, t_i]
+                e1_, e2_, nn = geo._plane_frame(tt[:, 0], tt[:, 1], tt[:, 2])
+                h = np.abs(np.einsum("ij,ij->i", ck - tt[:, 0], nn))
+                area2 = geo._norm(np.cross(tt[:, 1] - tt[:, 0], tt[:, 2] - tt[:, 0]))
+                ok = (h > 1e-12 * scale) & (area2 > 1e-24 * scale**2)
+                om = np.zeros(len(units))
+                om[ok] = np.abs(geo.solid_angle(tt[ok, 0] - ck[ok], tt[ok, 1] - ck[ok],
+                                                tt[ok, 2] - ck[ok]))
+                ex = np.zeros(len(units))
+                if np.any(ok):
+                    ex[ok], _ = geo.ball_face_excess(ck[ok], rk[ok], tt[ok])
+                part = np.maximum(rk**3 * om / 3.0 - ex, 0.0)
+                solid += part
+                lab = labels[t_i]
+                if lab >= 0:
+                    tg = nb[units, lab]
+                    good = (tg >= 0) & (ex > 0)
+                    np.add.at(received, tg[good], ex[good])
+        # lenses between sphere vertices (dihedral fraction)
+        for i_, j_ in [(i, j) for i in sph for j in sph if i < j]:
+            a_, b_ = pts[:, i_], pts[:, j_]
+            d = geo._norm(b_ - a_)
+            ov = d < rad[ids[units, i_]] + rad[ids[units, j_]]
+            if not np.any(ov):
+                continue
+            e = (b_ - a_) / np.maximum(d, 1e-300)[:, None]
+            # the two faces at edge (i_, j_): directions of the other region points
+            if len(sph) == 3:
+                kk = 3 - i_ - j_
+                u = pts[:, kk] - a_
+                v = pts[:, 3 + i_] - a_              # towards the wall
+            else:
+                u = pts[:, 2] - a_                   # towards wall W1
+                v = pts[:, 4] - a_                   # towards wall W2
+            u = u - np.einsum("ij,ij->i", u, e)[:, None] * e
+            v = v - np.einsum("ij,ij->i", v, e)[:, None] * e
+            th = np.arctan2(geo._norm(np.cross(u, v)), np.einsum("ij,ij->i", u, v))
+            lv = np.zeros(len(units))
+            lv[ov] = lens_volume(rad[ids[units[ov], i_]], rad[ids[units[ov], j_]], d[ov])
+            solid -= lv * th / (2 * np.pi)
+        W_vol.append((units, vol))
+        W_solid.append((units, solid))
+    for units, vol in W_vol:
+        void[units] = vol
+    for units, solid in W_solid:
+        void[units] -= solid
+    void -= received
+    vinfo["clipped_units"] += int(np.sum(void < 0))
+    vinfo["clipped_volume"] += float(-void[void < 0].sum())
+    void = np.maximum(void, 0.0)
+    times["volumes"] = time.perf_counter() - t0
+    # -------------------------------------------------------------------- throats
+    t0 = time.perf_counter()
+    Tw = _WallTri(ids, sh, nb, nsh)
+    A, fA, B, tsh = _throats(Tw)
+    fvA = FACE_VERTS[fA]
+    tids = ids[A[:, None], fvA]
+    tshf = sh[A[:, None], fvA]
+    nwall = (tids < 0).sum(1)
+    rij = np.zeros(len(A))
+    tarea = np.zeros(len(A))
+    tcen = np.zeros((len(A), 3))
+    # three spheres
+    s0 = np.flatnonzero(nwall == 0)
+    if s0.size:
+        txx = x[tids[s0]] + tshf[s0] * L
+        rij[s0], tarea[s0], _ = geo.throat_geometry(txx, rad[tids[s0]])
+        tcen[s0] = txx.mean(1)
+    # two spheres + wall
+    s1 = np.flatnonzero(nwall == 1)
+    if s1.size:
+        o_ = np.argsort(tids[s1] < 0, axis=1, kind="stable")       # spheres first
+        ii = np.take_along_axis(tids[s1], o_, 1)
+        ss = np.take_along_axis(tshf[s1], o_[..., None], 1)
+        w = -1 - ii[:, 2]
+        a_, b_ = x[ii[:, 0]] + ss[:, 0] * L, x[ii[:, 1]] + ss[:, 1] * L
+        rij[s1], tarea[s1] = _circle_two_spheres_wall(a_, b_, rad[ii[:, 0]], rad[ii[:, 1]],
+                                                      w, pk)
+        tcen[s1] = 0.5 * (a_ + b_)
+    # one sphere + two walls
+    s2 = np.flatnonzero(nwall == 2)
+    if s2.size:
+        o_ = np.argsort(tids[s2] < 0, axis=1, kind="stable")
+        ii = np.take_along_axis(tids[s2], o_, 1)
+        ss = np.take_along_axis(tshf[s2], o_[..., None], 1)
+        a_ = x[ii[:, 0]] + ss[:, 0] * L
+        da = _dist_to_wall(a_, -1 - ii[:, 1], pk)
+        db = _dist_to_wall(a_, -1 - ii[:, 2], pk)
+        rr = rad[ii[:, 0]]
+        sm = da + db + rr
+        q = da * da + db * db - rr * rr
+        rij[s2] = np.where(q > 0, sm - np.sqrt(np.maximum(sm * sm - q, 0.0)), 0.0)
+        rect = np.stack([np.zeros_like(da), -da, -da, np.zeros_like(da)], 1)
+        rect = np.stack([rect, np.stack([np.zeros_like(db), np.zeros_like(db), -db, -db],
+                                        1)], -1)
+        ar, _ = geo.disc_polygon(rect, rr)
+        tarea[s2] = np.maximum(da * db - ar, 0.0)
+        tcen[s2] = a_
+    rmsp = None
+    if msp:
+        rmsp = rij / 2.0
+        if s0.size:
+            txx = x[tids[s0]] + tshf[s0] * L
+            p2, _ = geo.to_plane(txx)
+            rmsp[s0] = geo.msp_radius(p2, rad[tids[s0]], rij[s0])
+    times["throats"] = time.perf_counter() - t0
+    # ----------------------------------------------------------------- pore radius
+    t0 = time.perf_counter()
+    rpore = None
+    if pore_radius:
+        rpore = np.zeros(U)
+        rpore[:M], _ = geo.pore_radii(X, R)
+        for units, pts, _, sph, _ in groups:
+            rpore[units] = _wall_pore_radius(units, pts, sph, ids, rad, pk)
+    times["pore_radius"] = time.perf_counter() - t0
+    # ---------------------------------------------------------------------- flags
+    t0 = time.perf_counter()
+    wallmask = ids < 0
+    wc = np.where(wallmask, -1 - ids, -1)
+    bottom = np.any(wc == 4, axis=1) if not pk.periodic[2] else np.zeros(U, bool)
+    top = np.any(wc == 5, axis=1) if not pk.periodic[2] else np.zeros(U, bool)
+    both = bottom & top
+    if np.any(both):
+        raise NetworkError("box too small along z: a unit touches both reservoir walls")
+    lateral = np.any(wallmask, axis=1) & ~bottom & ~top
+    internal = ~(bottom | top | lateral)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    openm = rij > 0
+    g = coo_matrix((np.ones(int(openm.sum())), (A[openm], B[openm])), shape=(U, U))
+    ncomp, lab = connected_components(g, directed=False)
+    has_res = np.zeros(ncomp, bool)
+    has_res[lab[bottom | top]] = True
+    isolated = ~has_res[lab]
+    if saturation_region == "layer":
+        touch = np.zeros(pk.n, bool)
+        bnd = ~internal
+        touch[ids[bnd][ids[bnd] >= 0]] = True
+        internal &= ~np.any(np.where(ids >= 0, touch[np.maximum(ids, 0)], False), axis=1)
+    centre = np.zeros((U, 3))
+    centre[:M] = X.mean(1)
+    for units, pts, _, _, _ in groups:
+        centre[units] = pts.mean(1)
+    times["flags"] = time.perf_counter() - t0
+    times["total"] = time.perf_counter() - t_all
+    times["hull"] = tri.timings.get("hull", 0.0)
+    ordr = np.lexsort((B, A))
+    A, B = A[ordr], B[ordr]
+    rij, tarea, tcen, tids = rij[ordr], tarea[ordr], tcen[ordr], tids[ordr]
+    if rmsp is not None:
+        rmsp = rmsp[ordr]
+    meta = {
+        "n_spheres": pk.n, "n_units": int(U), "n_tetrahedra": int(M), "n_wall_units": int(
+            P + E + C), "n_prisms": int(P), "n_edge_units": int(E), "n_corner_units": int(C),
+        "n_throats": int(len(A)), "hidden_spheres": int(len(tri.hidden)),
+        "hidden_sphere_ids": tri.hidden.tolist() if len(tri.hidden) <= 10000 else None,
+        "porosity_network": float(void.sum()) / pk.volume,
+        "porosity_nominal": pk.nominal_porosity, "porosity_void": pk.void_porosity(),
+        "skin": tri.skin, "skin_required": tri.info.get("skin_required"),
+        "skin_retries": tri.info.get("skin_retries", 0), "hull_points": tri.info.get(
+            "hull_points"),
+        "n_boundary_units": int((~internal & (bottom | top | lateral)).sum()),
+        "n_bottom_units": int(bottom.sum()), "n_top_units": int(top.sum()),
+        "n_lateral_wall_units": int(lateral.sum()),
+        "n_internal_units": int(internal.sum()), "n_isolated_units": int(isolated.sum()),
+        "n_zero_volume_units": int(np.sum(void <= 0)),
+        "n_closed_throats": int(np.sum(rij <= 0)), "saturation_region": saturation_region,
+        "periodic": list(pk.periodic), "volume_info": vinfo,
+        "timings": {k: float(v) for k, v in times.items()},
+        "box_lower": pk.lower.tolist(), "box_upper": pk.upper.tolist(),
+        "wall_code": "pore_spheres < 0 is a wall: -1 - (2*axis + (0 lower, 1 upper))",
+    }
+    return PoreNetwork(
+        pore_spheres=ids, pore_volume=void, pore_internal=internal, pore_top=top,
+        pore_bottom=bottom, throat_pores=np.column_stack([A, B]), throat_spheres=tids,
+        throat_radius=rij, pore_radius=rpore, throat_radius_msp=rmsp, pore_isolated=isolated,
+        pore_centre=centre, throat_centre=tcen, throat_area=tarea, metadata=meta,
+        pore_shift=sh, hidden_spheres=tri.hidden.copy())
+
+
+class _WallTri:
+    """Minimal stand-in for Triangulation in `_throats` (neighbours and shifts only)."""
+
+    def __init__(self, ids, sh, nb, nsh):
+        self.tets, self.shifts, self.neighbours, self.nshift = ids, sh, nb, nsh
+
+
+def _circle_two_spheres_wall(a, b, ra, rb, w, pk):
+    """Circle in the plane through a, b normal to wall w, tangent to both great circles and
+    to the wall line; 0 if none exists. Also an estimate of the facet's void area."""
+    n, axis, off = _wall_plane(pk, w)
+    za = np.abs(a[np.arange(len(a)), axis] - off)
+    zb = np.abs(b[np.arange(len(b)), axis] - off)
+    d = b - a
+    dt = d - np.einsum("ij,ij->i", d, n)[:, None] * n
+    tq = geo._norm(dt)
+    # 2-D: a = (0, za), b = (tq, zb), wall z = 0; unknowns y relative to a, rho
+    ell = np.maximum(ra + rb, 1e-300)
+    rows = np.zeros((len(a), 2, 3))
+    rows[:, 0] = np.column_stack([2 * tq, 2 * (zb - za), 2 * (rb - ra)])
+    rows[:, 1] = np.column_stack([np.zeros_like(tq), ell, -ell])       # y_z - rho = -za
+    beta = np.column_stack([tq * tq + (zb - za) ** 2 - rb * rb + ra * ra, -ell * za])
+    y, rho = geo.light_cone_roots(rows, beta, ra)
+    t = y[..., 0]
+    score = np.maximum(np.maximum(-t, t - tq[:, None]), 0.0) / np.maximum(tq, 1e-300)[:, None]
+    valid = np.isfinite(rho) & (rho > 0)
+    score = np.where(valid, score, np.inf)
+    j = np.argmin(score, 1)
+    i = np.arange(len(a))
+    r = np.where(np.isfinite(score[i, j]), rho[i, j], 0.0)
+    # void area of the trapezoid (0,0)-(tq,0)-(tq,zb)-(0,za) minus the two half-discs parts
+    quad = 0.5 * tq * (za + zb)
+    poly_a = np.stack([np.stack([np.zeros_like(tq), -za], -1), np.stack([tq, -za], -1),
+                       np.stack([tq, zb - za], -1), np.stack([np.zeros_like(tq),
+                                                              np.zeros_like(tq)], -1)], 1)
+    poly_b = poly_a - np.stack([tq, zb - za], -1)[:, None, :]
+    sa, _ = geo.disc_polygon(poly_a, ra)
+    sb, _ = geo.disc_polygon(poly_b, rb)
+    area = np.maximum(quad - sa - sb + 0.5 * geo.lens_area(ra, rb, geo._norm(d)), 0.0)
+    return r, area
+
+
+def _wall_pore_radius(units, pts, sph, ids, rad, pk):
+    """Sphere tangent to the unit's spheres and walls (light-cone solver), root nearest the
+    region centroid with rho > 0."""
+    G = len(units)
+    c0 = pts[:, 0]
+    r0 = rad[ids[units, 0]]
+    rows, beta = [], []
+    for k in sph[1:]:
+        dk = pts[:, k] - c0
+        rk = rad[ids[units, k]]
+        rows.append(np.column_stack([2 * dk, 2 * (rk - r0)]))
+        beta.append(np.einsum("ij,ij->i", dk, dk) - rk * rk + r0 * r0)
+    ell = float(rad.mean())
+    for k in range(len(sph), 4):
+        w = -1 - ids[units, k]
+        n, axis, off = _wall_plane(pk, w)
+        dist = np.abs(c0[np.arange(G), axis] - off)
+        rows.append(np.column_stack([ell * n, -ell * np.ones(G)]))
+        beta.append(-ell * dist)
+    A = np.stack(rows, 1)
+    bb = np.stack(beta, 1)
+    y, rho = geo.light_cone_roots(A, bb, r0)
+    cen = c0[:, None, :] + y
+    target = pts.mean(1)
+    dist = geo._norm(cen - target[:, None, :])
+    valid = np.isfinite(rho) & (rho > 0)
+    dist = np.where(valid, dist, np.inf)
+    j = np.argmin(dist, 1)
+    i = np.arange(G)
+    return np.where(np.isfinite(dist[i, j]), rho[i, j], 0.0)
