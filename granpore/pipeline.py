@@ -80,15 +80,32 @@ def needs_msp(scene: Scene) -> bool:
     return convention(scene).drainage_radius == "msp"
 
 
+def network_flags(scene: Scene) -> tuple[bool, bool]:
+    """(pore radii needed, MS-P radii needed) for this scene's processes and preset."""
+    return needs_pore_radius(scene.invasion["processes"]), needs_msp(scene)
+
+
+def network_key(scene: Scene, pore_radius: bool, msp: bool) -> str:
+    return stage_key("network", scene.stage_hash("network"), pore_radius=pore_radius, msp=msp)
+
+
+def cached_network_key(scene: Scene, cache: StageCache) -> str | None:
+    """Key of a cached network with at least the geometry this scene needs (a network built
+    with MS-P and pore radii serves every preset and process), or None."""
+    r, m = network_flags(scene)
+    for rr, mm in ((r, m), (True, m), (r, True), (True, True)):
+        key = network_key(scene, rr, mm)
+        if cache.has("network", key):
+            return key
+    return None
+
+
 def stage_keys(scene: Scene) -> dict[str, str]:
-    """Cache keys of every stage of this scene."""
-    procs = scene.invasion["processes"]
-    keys = {"packing": stage_key("packing", scene.stage_hash("packing"))}
-    keys["network"] = stage_key("network", scene.stage_hash("network"),
-                                pore_radius=needs_pore_radius(procs), msp=needs_msp(scene))
-    keys["invasion"] = stage_key("invasion", scene.stage_hash("invasion"),
-                                 network=keys["network"])
-    return keys
+    """Cache keys of every stage of this scene (the network's for exactly the needed geometry).
+    The invasion key does not depend on which optional geometry the network carries."""
+    return {"packing": stage_key("packing", scene.stage_hash("packing")),
+            "network": network_key(scene, *network_flags(scene)),
+            "invasion": stage_key("invasion", scene.stage_hash("invasion"))}
 
 
 def plan(scene: Scene, cache: StageCache | None = None) -> list[dict[str, str]]:
@@ -108,7 +125,7 @@ def plan(scene: Scene, cache: StageCache | None = None) -> list[dict[str, str]]:
     procs = scene.invasion["processes"]
     geo = ["throat radii", "volumes"] + (["pore radii"] if needs_pore_radius(procs) else []) \
         + (["MS-P radii"] if needs_msp(scene) else [])
-    rows.append({"stage": "network", "status": "cached" if cache.has("network", keys["network"])
+    rows.append({"stage": "network", "status": "cached" if cached_network_key(scene, cache)
                  else "run", "why": ", ".join(geo)})
     rows.append({"stage": "invasion", "status": "cached" if cache.has("invasion",
                  keys["invasion"]) else "run",
@@ -156,24 +173,21 @@ def get_network(scene: Scene, packing, cache: StageCache):
     from .network.build import build_network
     from .network.core import PoreNetwork
 
-    procs = scene.invasion["processes"]
+    r, m = network_flags(scene)
 
     def compute():
-        return build_network(packing, pore_radius=needs_pore_radius(procs), msp=needs_msp(scene),
+        return build_network(packing, pore_radius=r, msp=m,
                              saturation_region=scene.network["saturation_region"])
 
-    key = stage_keys(scene)["network"]
-    if scene.packing["file"] is not None:  # key the network by the file content too
-        key = stage_key("network", scene.stage_hash("network"), file=True,
-                        pore_radius=needs_pore_radius(procs), msp=needs_msp(scene))
-    hit = cache.has("network", key)
-    net = cache.get_or_run("network", key, compute,
+    key = cached_network_key(scene, cache)
+    hit = key is not None
+    net = cache.get_or_run("network", key or network_key(scene, r, m), compute,
                            lambda n, d: n.save(d / "network.npz"),
                            lambda d: PoreNetwork.load(d / "network.npz"))
     return net, hit
 
 
-def get_curves(scene: Scene, network, cache: StageCache, network_key: str | None = None):
+def get_curves(scene: Scene, network, cache: StageCache):
     from .invasion import run_processes
 
     inv = scene.invasion
@@ -184,8 +198,7 @@ def get_curves(scene: Scene, network, cache: StageCache, network_key: str | None
                              preset=convention(scene), protocol=inv["protocol"],
                              pc_steps=inv["pc_steps"])
 
-    key = stage_key("invasion", scene.stage_hash("invasion"), network=network_key
-                    or stage_keys(scene)["network"])
+    key = stage_keys(scene)["invasion"]
     hit = cache.has("invasion", key)
     curves = cache.get_or_run("invasion", key, compute, _save_curves, _load_curves)
     curves = {p: (c if np.isclose(c.gamma, gamma, rtol=1e-15) else c.rescaled(gamma))

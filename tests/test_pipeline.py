@@ -144,3 +144,14 @@ def test_run_cli_end_to_end(tmp_path):
     head = (tmp_path / "o" / "drainage.csv").read_text().splitlines()[0]
     assert head == "pc_pa,saturation"
     assert "primary_drainage" in r.stdout
+
+
+def test_one_network_serves_every_preset(tmp_path, calls, tiny):
+    cache = StageCache(tmp_path / "cache")
+    y = run_scene(tiny.replace(**{"invasion.preset": "yade"}), None, cache=cache)
+    assert calls["network"][0]["msp"] is True and y.network.throat_radius_msp is not None
+    p = run_scene(tiny, None, cache=cache)                          # paper: no new network
+    assert len(calls["network"]) == 1 and p.cached["network"]
+    assert len(calls["invasion"]) == 2                              # but its own invasion
+    # the yade preset is gamma/r with the MS-P throat radius: entry Pc differ from paper's
+    assert y.fits["primary_drainage"].alpha != p.fits["primary_drainage"].alpha
