@@ -133,3 +133,13 @@ def test_packing_validation_messages():
         Packing(np.full((1, 3), np.nan), [1.0], [-1] * 3, [1] * 3)
     with pytest.raises(PackingError, match=r"shape"):
         Packing(np.zeros((2, 2)), [1.0, 1.0], [-1] * 3, [1] * 3)
+
+
+def test_written_files_get_umask_permissions(tmp_path):
+    import os
+    import stat
+
+    p = write_dump(random_packing(), tmp_path / "perm.dump")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
