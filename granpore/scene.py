@@ -310,15 +310,21 @@ class Scene:
 
 
 # ------------------------------------------------------------------------ loading
+def read_toml(path: Path, what: str = "scene", error: type[SceneError] = SceneError
+              ) -> dict[str, Any]:
+    """Parse a TOML file; a missing file or a syntax error raises `error` naming the file."""
+    try:
+        return tomllib.loads(path.read_text())
+    except (FileNotFoundError, IsADirectoryError):
+        raise error(f"{path}: no such {what} file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+
+
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene TOML file."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such scene file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path)
     try:
         return from_dict(raw, path)
     except SceneError as exc:

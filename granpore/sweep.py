@@ -39,13 +39,12 @@ import shutil
 import sqlite3
 import tempfile
 import time
-import tomllib
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .scene import DATA_DIR, Scene, SceneError, from_dict, load_scene
+from .scene import DATA_DIR, Scene, SceneError, from_dict, load_scene, read_toml
 
 log = logging.getLogger("granpore.sweep")
 
@@ -71,12 +70,7 @@ class Sweep:
 def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep file and expand it into validated scenes."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such sweep file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path, "sweep", SweepError)
     allowed = {"name", "base", "axes", "linked", "options"}
     for k in raw:
         if k not in allowed:
@@ -247,6 +241,7 @@ def _derive_by_similarity(scene: Scene, ref_dir: Path, q_ref: float, cache):
     the same overlap ratios, so the packing, the network and the curves follow exactly.
     """
     import dataclasses
+    import json
 
     from .network.core import PoreNetwork
     from .packing.io import read_dump
@@ -257,8 +252,19 @@ def _derive_by_similarity(scene: Scene, ref_dir: Path, q_ref: float, cache):
     s = swelling_factor(m["absorption_ratio"], m["solid_density"], m["water_density"]) \
         / swelling_factor(q_ref, m["solid_density"], m["water_density"])
     pk = read_dump(ref_dir / "packing.dump").scaled(s)
-    pk.metadata = dict(pk.metadata, derived_by_similarity=True, length_scale=s, q_reference=q_ref,
-                       absorption_ratio=m["absorption_ratio"])
+    ref_meta = {}
+    if (ref_dir / "packing.json").is_file():   # the reference's DEM report: porosities,
+        # pressure, overlap ratios are scale-free
+        ref_meta = json.loads((ref_dir / "packing.json").read_text())
+        for k in ("effective_absorption_ratio", "timestep", "rayleigh_time", "particle_density",
+                  "particle_density_material", "wall_time_s", "lammps_loop_time_s"):
+            ref_meta.pop(k, None)              # depend on Q (or are the reference's run)
+    meta = dict(ref_meta)
+    meta.update(pk.metadata)
+    meta.update(derived_by_similarity=True, length_scale=s, q_reference=q_ref,
+                absorption_ratio=m["absorption_ratio"], scene_hash=scene.hash(),
+                reference_scene_hash=ref_meta.get("scene_hash"))
+    pk.metadata = meta
     net = PoreNetwork.load(ref_dir / "network.npz")
     net = scale_network(net, s)
     curves = _load_curves(ref_dir / "curves")
