@@ -15,7 +15,6 @@ of exactly the inputs it depends on (`Scene.stage_hash`) plus the granpore and L
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -207,27 +206,13 @@ def get_curves(scene: Scene, network, cache: StageCache):
 
 
 def _save_curves(curves: dict, d: Path) -> None:
+    """Each Curve to <process>.npz (`Curve.save`), plus processes.json listing them."""
     import json
 
     for proc, c in curves.items():
-        arrays, scalars = {}, {}
-        for f in dataclasses.fields(c):
-            v = getattr(c, f.name)
-            if isinstance(v, np.ndarray):
-                arrays[f.name] = v
-            else:
-                scalars[f.name] = v
-        arrays["_scalars"] = np.array(json.dumps(scalars, default=_json_default))
-        with atomic_path(d / f"{proc}.npz") as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        c.save(d / f"{proc}.npz")
     with atomic_path(d / "processes.json") as tmp:
         tmp.write_text(json.dumps(list(curves)))
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 def _load_curves(d: Path) -> dict:
@@ -235,13 +220,8 @@ def _load_curves(d: Path) -> dict:
 
     from .invasion import Curve
 
-    out = {}
-    for proc in json.loads((d / "processes.json").read_text()):
-        with np.load(d / f"{proc}.npz", allow_pickle=False) as z:
-            kw = {k: z[k] for k in z.files if k != "_scalars"}
-            kw.update(json.loads(str(z["_scalars"])))
-        out[proc] = Curve(**kw)
-    return out
+    return {proc: Curve.load(d / f"{proc}.npz")
+            for proc in json.loads((d / "processes.json").read_text())}
 
 
 def fit_curves(scene: Scene, curves: dict) -> dict:

@@ -410,3 +410,23 @@ def test_mpi_two_ranks_same_protocol(tmp_path):
     _check_packing(p, s)
     assert p.metadata["nprocs"] == 2
     assert {"compress", "settle"} <= {d["phase"] for d in seen}
+
+
+def test_wide_sieve_curve_at_low_pressure_settles_with_many_rattlers():
+    # regression: the settling test used the mean Z over all spheres (>= 2.5); a wide sieve
+    # curve at 30 Pa leaves about half the spheres as rattlers (mean Z ~ 2.2) while the others
+    # carry the load, and the compaction never settled (2e6 steps at N = 4000)
+    from granpore.packing.contacts import bearing_coordination
+    from granpore.packing.lammps_driver import make_packing
+    from granpore.scene import DATA_DIR, load_scene
+
+    s = load_scene(DATA_DIR / "scenes" / "my_sap_example.toml").replace(**{
+        "packing.n_particles": 600, "packing.pressure": 30.0, "packing.porosity": 0.40,
+        "packing.auto_pressure": False, "packing.max_steps": 200_000})
+    p = make_packing(s)
+    m = p.metadata
+    assert m["converged"] and abs(m["porosity_nominal"] - 0.40) <= 0.005
+    assert m["coordination_number"] < 2.5                  # the old criterion would not pass
+    b = bearing_coordination(p)
+    assert b["coordination_bearing"] >= 3.0 and b["bearing_fraction"] > 0.25
+    assert m["steps"] < 100_000

@@ -98,3 +98,15 @@ def overlap_ratios(packing: Packing, c: Contacts | None = None) -> dict[str, flo
     rstar = r[c.i] * r[c.j] / (r[c.i] + r[c.j])
     ratio = c.overlap / rstar
     return {"mean_overlap_ratio": float(ratio.mean()), "max_overlap_ratio": float(ratio.max())}
+
+
+def bearing_coordination(packing: Packing, c: Contacts | None = None) -> dict[str, float]:
+    """Load-bearing part of the contact network: spheres with >= 2 contacts (the others are
+    rattlers). Returns their share and their mean number of contacts."""
+    c = contacts(packing) if c is None else c
+    z = np.bincount(np.concatenate([c.i, c.j]), minlength=packing.n) if len(c) else \
+        np.zeros(packing.n, int)
+    bearing = z >= 2
+    nb = int(bearing.sum())
+    return {"bearing_fraction": nb / packing.n,
+            "coordination_bearing": float(z[bearing].mean()) if nb else 0.0}

@@ -50,9 +50,11 @@ Protocol.
 2. Compression: the box shrinks at the gas rate (I_GAS, at most U_GAS strain per step) until
    the porosity falls to PHI_GAS_END or the pressure exceeds F_JAM x target (`fix halt` stops
    it inside LAMMPS); then at the settling rate (I_SETTLE) until the pressure reaches
-   F_APPROACH x target with a coordination number above Z_JAM; then PI pressure control.
+   F_APPROACH x target with a load-bearing contact network (State.load_bearing); then PI
+   pressure control.
 3. Settling. A stage is settled when |P/P_target - 1| < SETTLE_FACTOR x pressure_tolerance,
-   the unbalanced-force ratio < SETTLE_FACTOR x unbalanced_force and Z >= Z_SOLID (a hot gas
+   the unbalanced-force ratio < SETTLE_FACTOR x unbalanced_force and the contacts bear the load
+   (non-rattlers' Z >= Z_BEARING, >= BEARING_FRACTION of the spheres; a hot gas
    can show the pressure too), or stalled: pressure on target and the porosity moved less
    than STALL_FRACTION x tolerance over STALL_CHECKS check intervals (slow creep).
 4. Friction reduction (Chareyre et al. 2002): while the porosity is above target + tolerance,
@@ -100,9 +102,10 @@ K_INTEGRAL = 0.3       # integral gain of the outer loop, per check interval
 C_INTEGRAL_MAX = 0.5   # bound of the integral term (fraction of the target pressure)
 PHI_GAS_END = 0.50     # the fast compression stops at this porosity ...
 F_JAM = 0.3            # ... or when the pressure exceeds F_JAM x target
-Z_JAM = 2.5            # the approach ends at a coordination number above Z_JAM ...
 F_APPROACH = 0.8       # ... and F_APPROACH x target pressure (approach at I_SETTLE)
 Z_SOLID = 2.5          # a settled packing has at least this coordination number
+Z_BEARING = 3.0        # ... and its non-rattlers (>= 2 contacts) at least this one
+BEARING_FRACTION = 0.25  # ... which are at least this share of the spheres
 I_MAX_SIM = 0.3        # largest inertial number of the simulated (scaled) dynamics
 STOP_SHIFT = 0.25      # stop a friction stage at porosity target + STOP_SHIFT x tolerance
 SETTLE_FACTOR = 3.0    # intermediate stages: looser equilibrium criterion
@@ -283,6 +286,17 @@ class State:
     volume: float
     pressure_virial: float = float("nan")   # contact virial (= pressure when periodic)
     halted: bool = False
+    coordination_bearing: float = float("nan")  # mean Z of spheres with >= 2 contacts
+    bearing_fraction: float = float("nan")      # share of spheres with >= 2 contacts
+
+    def load_bearing(self) -> bool:
+        """A contact network carries the load: enough non-rattlers, well connected. (The mean
+        Z over all spheres is not enough: wide size distributions at low pressure leave half
+        the spheres as rattlers while the rest carry the load with Z ~ 4.)"""
+        if self.coordination_bearing != self.coordination_bearing:  # NaN: not measured
+            return self.coordination >= Z_SOLID
+        return (self.coordination_bearing >= Z_BEARING
+                and self.bearing_fraction >= BEARING_FRACTION)
 
 
 class Sim(Protocol):
@@ -377,7 +391,7 @@ class Loop:
         f = 1.0 if strict else SETTLE_FACTOR
         return (abs(s.pressure / self.st.pressure - 1.0) < f * self.st.pressure_tolerance
                 and s.unbalanced < f * self.st.unbalanced_force
-                and s.coordination >= Z_SOLID)
+                and s.load_bearing())
 
     def settle(self, strict: bool, halt: tuple | None = None, stall: bool = False) -> State:
         """Run check intervals until settled (strict or loose criterion).
@@ -393,7 +407,7 @@ class Loop:
             if s.halted or self.settled(s, strict):
                 return s
             trace.append(self.porosity_of(s))
-            if (stall and len(trace) > STALL_CHECKS and s.coordination >= Z_SOLID
+            if (stall and len(trace) > STALL_CHECKS and s.load_bearing()
                     and abs(trace[-1] - trace[-1 - STALL_CHECKS])
                     < STALL_FRACTION * self.st.porosity_tolerance
                     and abs(s.pressure / self.st.pressure - 1.0)
@@ -463,7 +477,7 @@ class Loop:
         # B: at the settling inertial number until the pressure nears the target
         self.phase = "approach"
         self.sim.set_control(st.pressure, 10.0 * st.rate_settle, st.rate_settle)
-        while s.pressure < F_APPROACH * st.pressure or s.coordination < Z_JAM:
+        while s.pressure < F_APPROACH * st.pressure or not s.load_bearing():
             if s.pressure < F_APPROACH * st.pressure:
                 s = self._run(CHECK_STEPS * 5, ("pressure", F_APPROACH * st.pressure))
             else:   # pressure there but no network yet (colliding spheres): keep going

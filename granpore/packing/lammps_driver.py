@@ -211,6 +211,8 @@ class Sim:
         return State(step=self.steps, porosity_nominal=float(th["v_porosity"]),
                      pressure=float(th["v_pconf"]), pressure_virial=float(th["c_pvir"]),
                      coordination=float(th["v_coordination"]),
+                     coordination_bearing=float(th["v_zmech"]),
+                     bearing_fraction=float(th["v_bearing_fraction"]),
                      unbalanced=float(th["v_unbalanced"]), kinetic_energy=float(th["KinEng"]),
                      volume=float(th["Volume"]), halted=halted)
 
@@ -482,7 +484,7 @@ def write_variables(path: Path, st: DEMSettings, datafile: Path) -> None:
         "vsolid": float(4.0 / 3.0 * math.pi * np.sum(st.radii**3)),
         "ptarget": st.pressure, "mu0": st.friction0, "friction_factor": st.friction_factor,
         "rate_gas": st.rate_gas, "rate_settle": st.rate_settle, "gain_settle": st.gain_settle,
-        "phi_gas_end": _proto.PHI_GAS_END, "z_jam": _proto.Z_JAM,
+        "phi_gas_end": _proto.PHI_GAS_END, "z_bearing": _proto.Z_BEARING,
         "porosity_target": target, "porosity_stop": target + _proto.STOP_SHIFT * tol,
         "check_steps": _proto.CHECK_STEPS, "stage_steps": 20 * _proto.CHECK_STEPS,
         "max_stages": 12,
@@ -513,7 +515,7 @@ def _run_serial(st, datafile, wd, logfile, progress, rank: int = 0):
 
 def _report(scene, st: DEMSettings, packing: Packing, rep: dict, wall: float,
             nprocs: int) -> dict[str, Any]:
-    from .contacts import contacts, coordination_number, overlap_ratios
+    from .contacts import bearing_coordination, contacts, coordination_number, overlap_ratios
     from .porosity import solid_volume
 
     c = contacts(packing)
@@ -540,6 +542,7 @@ def _report(scene, st: DEMSettings, packing: Packing, rep: dict, wall: float,
         "pressure_initial": rep.get("pressure_initial"),
         "unbalanced_force": final.get("unbalanced"),
         "coordination_number": coordination_number(packing, c),
+        **bearing_coordination(packing, c),
         **ov,
         "effective_absorption_ratio": q_eff,
         "absorption_ratio": float(m["absorption_ratio"]),
