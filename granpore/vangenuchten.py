@@ -118,12 +118,24 @@ def _check_params(alpha, n, s_r, s_max) -> None:
         raise ValueError(f"s_r, s_max: {s_r!r}, {s_max!r}, allowed finite with s_max >= s_r")
 
 
+def _single_level(curve) -> None:
+    """An event curve whose every event is at one Pc (an exact lattice: all throats alike) is
+    a single jump: no Van Genuchten shape (its limit n -> inf, alpha = 1/Pc) to fit."""
+    pc = curve.pc[np.isfinite(curve.pc) & (curve.pc > 0)]
+    if pc.size and pc.min() == pc.max():
+        raise FitError(f"{curve.process}: every event at one Pc = {pc[0]:.6g} Pa, a single jump "
+                       f"from S = {curve.s_initial:.4g} to {curve.s_final:.4g}: no Van Genuchten "
+                       "shape to fit (its limit is n -> inf, alpha = 1/Pc)")
+
+
 def _points(obj, saturation, sampling, pc_steps):
     from .invasion.curve import Curve
 
     if isinstance(obj, Curve):
         if saturation is not None:
             raise ValueError("saturation: give it only with a Pc array, not with a Curve")
+        if obj.protocol == "event":
+            _single_level(obj)
         if sampling == "steps" and obj.protocol == "event":
             from .invasion.process import step_levels
 
