@@ -151,6 +151,38 @@ def test_timestep_rayleigh_and_damping():
     assert st.skin == pytest.approx(dp.SKIN_FACTOR * st.radii.mean()) and st.skin < 1e-3 / 5
 
 
+def test_timestep_capped_by_stiffest_contact_period():
+    """dt <= DT_CONTACT x g x T_c: T_c = 2 pi sqrt(m*/k) of two of the smallest spheres at the
+    largest expected overlap delta/R* = OVERLAP_MAX_COEFF (P/E*)^(2/3), k the Hertz tangent
+    stiffness (here a finite difference of the textbook force), g the damping factor."""
+    e, nu, pressure = 1e5, 0.5, 1000.0
+    s = scene(pressure=pressure, packing__timestep_factor=0.6)
+    st = dp.derive_settings(s, s.sample_radii())
+    r = float(st.radii.min())
+    ov = dp.OVERLAP_MAX_COEFF * (pressure / e_star(e, nu)) ** (2 / 3)
+    assert st.overlap_ratio_max_estimate == pytest.approx(ov, rel=1e-12)
+    delta, h = ov * r / 2, 1e-6 * ov * r / 2
+    k = float(hertz_force(r, r, delta + h, e, nu) - hertz_force(r, r, delta - h, e, nu)) / (2 * h)
+    m = st.density * 4.0 / 3.0 * math.pi * r**3
+    tc = 2 * math.pi * math.sqrt(0.5 * m / k)
+    assert st.contact_period_min == pytest.approx(tc, rel=1e-6)
+    zt = dp.tangential_damping_ratio(st.restitution, nu)
+    g = math.sqrt(1 + zt**2) - zt
+    assert st.timestep_capped
+    assert st.timestep == pytest.approx(dp.DT_CONTACT * g * tc, rel=1e-6)
+    assert st.timestep < 0.6 * st.rayleigh_time * g
+    assert st.timestep_contact_ratio == pytest.approx(st.timestep / tc, rel=1e-6)
+    # Hertz: k ~ delta^1/2 ~ P^1/3, so the capped dt ~ P^(-1/6)
+    s8 = scene(pressure=8 * pressure, packing__timestep_factor=0.6)
+    st8 = dp.derive_settings(s8, s8.sample_radii())
+    assert st8.timestep == pytest.approx(st.timestep * 8 ** (-1 / 6), rel=1e-9)
+    # the default factor at 200 Pa is below the cap: the Rayleigh time rules
+    s2 = scene(pressure=200.0)
+    st2 = dp.derive_settings(s2, s2.sample_radii())
+    assert not st2.timestep_capped
+    assert st2.timestep == pytest.approx(0.2 * st2.rayleigh_time * g, rel=1e-12)
+
+
 def test_hertz_overlap_estimate_matches_lattice():
     """The overlap estimate the controller uses inverts the Love-Weber stress of a Z = 6,
     solid-fraction-0.6 packing of equal spheres."""
@@ -194,6 +226,8 @@ def test_compaction_300_reaches_target_in_equilibrium():
     assert any(d["friction_deg"] < 50 for d in seen)             # friction was lowered
     assert 1.0 < m["effective_absorption_ratio"] <= 5.0
     assert 0 < m["mean_overlap_ratio"] < m["max_overlap_ratio"]
+    # at rest: kinetic energy far below the elastic energy scale P V delta/R*
+    assert 0.0 <= m["kinetic_energy"] < 1e-2 * m["pressure"] * p.volume * m["mean_overlap_ratio"]
     # the radii are the scene's, in order; the report is JSON
     np.testing.assert_array_equal(p.radii, s.sample_radii())
     import json
@@ -203,9 +237,67 @@ def test_compaction_300_reaches_target_in_equilibrium():
                 "pressure", "pressure_target", "unbalanced_force", "coordination_number",
                 "mean_overlap_ratio", "max_overlap_ratio", "effective_absorption_ratio",
                 "friction_final_deg", "steps", "timestep", "density_scaling", "wall_time_s",
+                "kinetic_energy", "timestep_capped", "timestep_contact_ratio",
                 "lammps_version", "n_particles", "seed", "scene_hash", "converged"):
         assert key in back
     assert back["scene_hash"] == s.hash() and back["seed"] == s.seed
+
+
+def test_large_timestep_factor_is_capped_and_converges():
+    """timestep_factor 0.6 at 1000 Pa (0.3 x the stiffest contact period with the damping
+    factor: forces never balanced, the packing 'compacted' to an unphysical porosity at 50 deg
+    and was reported as TargetUnreachable): the contact-period cap brings it to equilibrium."""
+    s = scene(n=300, porosity=0.30, pressure=1000.0, tol=0.005,
+              packing__timestep_factor=0.6, packing__max_steps=30_000)
+    p = make_packing(s)
+    _check_packing(p, s)
+    m = p.metadata
+    assert m["timestep_capped"] is True
+    assert m["timestep_contact_ratio"] <= dp.DT_CONTACT * m["damping_timestep_factor"] * 1.000001
+    assert m["steps"] < 20_000
+    assert 0.0 <= m["kinetic_energy"] < 1e-2 * m["pressure"] * p.volume * m["mean_overlap_ratio"]
+
+
+def test_stalled_unbalanced_force_names_the_timestep(monkeypatch):
+    """When the cap misses (here: the expected overlap made 1e7 x too small, so dt is the old
+    one, from the Rayleigh time alone) the same scene's forces never balance while pressure
+    and porosity are at rest: the stall check measures the stiffest actual contact and stops
+    with a DEMError naming packing.timestep_factor and the ratio to the contact period, after
+    a bounded number of steps (it used to run the step budget out or blame the pressure and
+    friction with a TargetUnreachable)."""
+    monkeypatch.setattr(dp, "OVERLAP_MAX_COEFF", dp.OVERLAP_MAX_COEFF * 1e-7)
+    s = scene(n=300, porosity=0.30, pressure=1000.0, tol=0.005,
+              packing__timestep_factor=0.6, packing__max_steps=200_000)
+    st = dp.derive_settings(s, s.sample_radii())
+    assert not st.timestep_capped
+    seen: list[dict] = []
+    with pytest.raises(DEMError, match=r"forces do not balance.*period of the stiffest contact"
+                                       r".*packing\.timestep_factor \(now 0\.6; below") as err:
+        make_packing(s, progress=seen.append)
+    assert not isinstance(err.value, TargetUnreachable)
+    assert seen[-1]["step"] < 40_000
+
+
+def test_few_huge_many_tiny_spheres_settle(tmp_path):
+    """Size ratio 7.5 through the DEM (a sieve curve with two narrow classes, 94 % of the mass
+    in 18 spheres of dry radius ~1.5 mm, the rest in 582 of ~0.2 mm): the cloud is placed
+    (largest class first) and the huge spheres carry the load while most tiny ones are
+    rattlers; the packing settles, the pressure recomputed from the overlaps on target (the
+    load-bearing test counts the solid volume, not the number, of non-rattlers: the number
+    share is 0.10 here, and with it the run never settled)."""
+    from granpore.packing.contacts import bearing_coordination
+
+    csv = tmp_path / "bimodal.csv"
+    csv.write_text("# diameter_mm,passing\n0.38,0.0\n0.42,0.06\n2.9,0.06\n3.1,1.0\n")
+    s = scene(n=600, porosity=0.27, pressure=200.0, tol=0.01, packing__max_steps=30_000,
+              material__psd={"kind": "sieve", "file": str(csv), "diameter_unit": "mm"})
+    r = s.sample_radii()
+    assert r.max() / r.min() > 6.5 and 10 <= np.sum(r > 3 * r.min()) <= 40
+    p = make_packing(s)
+    _check_packing(p, s)
+    b = bearing_coordination(p)
+    assert b["bearing_fraction"] < dp.BEARING_FRACTION            # most spheres are rattlers
+    assert p.metadata["steps"] < 20_000
 
 
 def test_same_scene_same_positions(tmp_path):
@@ -321,6 +413,27 @@ def test_dense_initial_cloud_error():
     s = scene(n=60, packing__initial_solid_fraction=0.5)
     with pytest.raises(DEMError, match=r"initial_solid_fraction"):
         make_packing(s)
+
+
+def test_periodic_box_too_small_for_the_largest_spheres(tmp_path):
+    """3 huge spheres (size ratio 10) among 600: the periodic box would end narrower than the
+    sum of the two largest diameters (a sphere would touch two images of another, which the
+    minimum-image contacts and network cannot see): DEMError naming packing.n_particles,
+    before any LAMMPS run; the same distribution with 2400 spheres fits."""
+    csv = tmp_path / "bimodal.csv"
+    csv.write_text("# diameter_mm,passing\n0.29,0.0\n0.31,0.09\n2.9,0.09\n3.1,1.0\n")
+    psd = {"kind": "sieve", "file": str(csv), "diameter_unit": "mm"}
+    s = scene(n=600, porosity=0.25, material__psd=psd)
+    with pytest.raises(DEMError, match=r"packing\.n_particles = 600.*two images.*raise "
+                                       r"packing\.n_particles"):
+        make_packing(s)
+    r = s.sample_radii()
+    r2 = np.sort(r)[-2:]
+    side = (4 / 3 * math.pi * np.sum(r**3) / 0.75) ** (1 / 3)
+    assert side < 2 * r2.sum()                                  # the test's own geometry
+    big = scene(n=2400, porosity=0.25, material__psd=psd)
+    st = dp.derive_settings(big, big.sample_radii())            # no error
+    assert st.n == 2400
 
 
 def test_nprocs_validated():

@@ -1,13 +1,19 @@
 """The loose initial cloud of the DEM compaction: non-overlapping spheres placed at random.
 
-Random sequential addition in batches: every sphere gets a uniform random centre in a cube
-whose volume makes the solid fraction sum(4/3 pi r^3) / L^3 the requested one; spheres that
-overlap an already accepted sphere, or a larger (then lower-index) sphere of the same batch,
-draw again. Overlaps are found with scipy's cKDTree (periodic box when periodic), so a round
-costs O(N log N); after a few rounds the last few spheres are placed one by one, each trying
-many random places at once (the same random sequential addition, only not batched).
-Deterministic in the numpy Generator it is given. With walls (non-periodic) every sphere lies
-wholly inside the cube.
+Random sequential addition by size class, largest class first. The spheres are split into
+classes of a factor CLASS_RATIO = 2 in radius, counted down from the largest sphere
+(class k: r_max / 2^(k+1) < r <= r_max / 2^k); a class is placed only when every sphere of
+the larger classes is. A sphere never has to find a hole among smaller spheres placed before
+it (with batches over all sizes at once, small spheres accepted in an early round can leave
+no hole of radius R + r for a late large one: 17 spheres of 10 r among 2000 of r at solid
+fraction 0.1 found no place). Within a class: batched random addition, every sphere of the
+batch gets a uniform random centre in the cube (side from the requested solid fraction
+sum(4/3 pi r^3) / L^3); a candidate that overlaps an accepted sphere, or a larger (then
+lower-index) candidate of the same batch, draws again. Overlaps are found with scipy's cKDTree
+(periodic box when periodic), so a round costs O(N log N); after a few rounds the last few
+spheres of the class are placed one by one, each trying many random places at once (the same
+random addition, only not batched). Deterministic in the numpy Generator it is given (one
+stream, classes in order). With walls (non-periodic) every sphere lies wholly inside the cube.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import math
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+CLASS_RATIO = 2.0     # radius ratio spanned by one size class
 
 
 class CloudError(RuntimeError):
@@ -28,16 +36,24 @@ def cube_side(radii: np.ndarray, solid_fraction: float) -> float:
     return (vs / solid_fraction) ** (1.0 / 3.0)
 
 
-def _overlapping(xa, ra, xb, rb, side, periodic, rmax):
-    """Pairs (i in a, j in b) with |x_i - x_j| < r_i + r_j (minimum image when periodic)."""
+def _overlapping(xa, ra, xb, rb, side, periodic, reach):
+    """Pairs (i in a, j in b) with |x_i - x_j| < r_i + r_j (minimum image when periodic);
+    `reach` >= max(ra) + max(rb)."""
     box = side if periodic else None
     ta = cKDTree(xa, boxsize=box)
     tb = cKDTree(xb, boxsize=box)
-    m = ta.sparse_distance_matrix(tb, 2.0 * rmax, output_type="ndarray")
+    m = ta.sparse_distance_matrix(tb, reach, output_type="ndarray")
     if m.size == 0:
         return np.empty(0, int), np.empty(0, int)
     hit = m["v"] < ra[m["i"]] + rb[m["j"]]
     return m["i"][hit], m["j"][hit]
+
+
+def size_classes(radii: np.ndarray) -> np.ndarray:
+    """Size class of every sphere: 0 for r_max / CLASS_RATIO < r <= r_max, 1 below, ..."""
+    r = np.asarray(radii, dtype=float)
+    k = np.floor(np.log(r.max() / r) / math.log(CLASS_RATIO)).astype(int)
+    return np.maximum(k, 0)
 
 
 def random_cloud(radii: np.ndarray, side: float, rng: np.random.Generator, *,
@@ -59,12 +75,24 @@ def random_cloud(radii: np.ndarray, side: float, rng: np.random.Generator, *,
                          f"periodic box (side {side:.3g} m)")
     lo = np.zeros(n) if periodic else r
     span = np.full(n, side) if periodic else side - 2.0 * r
-    # priority: larger spheres first, then lower index
+    # priority within a class: larger spheres first, then lower index
     rank = np.empty(n, int)
     rank[np.lexsort((np.arange(n), -r))] = np.arange(n)
+    cls = size_classes(r)
     pos = np.empty((n, 3))
     accepted = np.zeros(n, bool)
-    todo = np.arange(n)
+    for k in np.unique(cls):
+        members = np.flatnonzero(cls == k)
+        _place_class(members, r, lo, span, rank, pos, accepted, side, periodic, rng,
+                     batch_rounds, max_tries, n)
+    return pos
+
+
+def _place_class(members, r, lo, span, rank, pos, accepted, side, periodic, rng,
+                 batch_rounds, max_tries, n) -> None:
+    """Place the spheres `members` (one size class) among the accepted ones (in place)."""
+    rmax_c = float(r[members].max())
+    todo = members
     for _ in range(batch_rounds):
         if todo.size == 0 or todo.size < 0.002 * n:
             break
@@ -74,10 +102,11 @@ def random_cloud(radii: np.ndarray, side: float, rng: np.random.Generator, *,
         bad = np.zeros(todo.size, bool)
         if accepted.any():
             acc = np.flatnonzero(accepted)
-            i, _ = _overlapping(x, r[todo], pos[acc], r[acc], side, periodic, rmax)
+            reach = rmax_c + float(r[acc].max())
+            i, _ = _overlapping(x, r[todo], pos[acc], r[acc], side, periodic, reach)
             bad[i] = True
         # within the batch: of two overlapping candidates the lower-priority one redraws
-        i, j = _overlapping(x, r[todo], x, r[todo], side, periodic, rmax)
+        i, j = _overlapping(x, r[todo], x, r[todo], side, periodic, 2.0 * rmax_c)
         keep = i != j
         i, j = i[keep], j[keep]
         loser = np.where(rank[todo[i]] > rank[todo[j]], i, j)
@@ -86,10 +115,13 @@ def random_cloud(radii: np.ndarray, side: float, rng: np.random.Generator, *,
         pos[todo[ok]] = x[ok]
         accepted[todo[ok]] = True
         todo = todo[bad]
+    if todo.size == 0:
+        return
     # the rest one by one, by priority, many trials at once
     box = side if periodic else None
     acc = np.flatnonzero(accepted)
     tree = cKDTree(pos[acc], boxsize=box) if acc.size else None
+    reach = rmax_c + (float(r[acc].max()) if acc.size else 0.0)
     new: list[int] = []
     batch = 64
     for k in todo[np.argsort(rank[todo])]:
@@ -99,7 +131,7 @@ def random_cloud(radii: np.ndarray, side: float, rng: np.random.Generator, *,
                 x = np.mod(x, side)
             free = np.ones(batch, bool)
             if tree is not None:
-                for c, nb in enumerate(tree.query_ball_point(x, r[k] + rmax)):
+                for c, nb in enumerate(tree.query_ball_point(x, reach)):
                     if nb:
                         d = pos[acc[nb]] - x[c]
                         if periodic:
@@ -116,6 +148,7 @@ def random_cloud(radii: np.ndarray, side: float, rng: np.random.Generator, *,
                 break
         else:
             raise CloudError(
-                f"no free place for sphere {int(accepted.sum()) + len(new) + 1} of {n} after "
-                f"{max_tries} trials: lower packing.initial_solid_fraction")
-    return pos
+                f"no free place for sphere {int(accepted.sum()) + len(new) + 1} of {n} "
+                f"(radius {r[k]:.3g} m) after {max_tries} trials: lower "
+                "packing.initial_solid_fraction")
+    accepted[new] = True

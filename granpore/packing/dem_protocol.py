@@ -21,8 +21,26 @@ Damping. Two kinds; neither changes a static equilibrium:
   0.1 x was quiet. The time step is therefore multiplied by g = sqrt(1 + z_t^2) - z_t
   (0.47 at e = 0.3, 0.93 at e = 0.9).
 
-Time step. dt = timestep_factor x t_R x g, t_R = pi r_min sqrt(rho/G) / (0.1631 nu + 0.8766)
-the Rayleigh time of the smallest sphere, G = E / (2 (1 + nu)), rho the (scaled) density.
+Time step. dt = min(timestep_factor x t_R, DT_CONTACT x T_c) x g.
+* t_R = pi r_min sqrt(rho/G) / (0.1631 nu + 0.8766), the Rayleigh time of the smallest sphere,
+  G = E / (2 (1 + nu)), rho the (scaled) density.
+* T_c = 2 pi sqrt(m*/k), the period of the stiffest expected contact: two of the smallest
+  spheres (reduced mass m* = m_min/2, R* = r_min/2) at the largest expected overlap, k the
+  Hertz tangent stiffness dF/d delta = 2 E* sqrt(R* delta). The Rayleigh time ignores the
+  contact stiffness, which grows with the overlap: delta/R* ~ OVERLAP_MAX_COEFF (P/E*)^(2/3),
+  OVERLAP_MAX_COEFF = 15 from the largest overlap of AGM packings at N = 4000 (max delta/R*
+  = 12.3-12.7 x (P/E*)^(2/3) at 1000 Pa, 18.8 at 200 Pa; the mean is 4-5 x). As T_c ~ delta^-1/4,
+  t_R / T_c grows like (P/E)^(1/6): the same timestep_factor is closer to the limit at higher
+  pressure. Each sphere has ~6 contacts and rotates (tangential modes: 3.5 x the inverse
+  mass), so the integrator's limit lies well below the single-pair Verlet limit dt/T_c = 1/pi.
+  Measured (AGM, E = 1e5, Q = 20, timestep_factor 1 so that the cap sets dt; dt / (g T_c)):
+  0.20 -> the unbalanced force stalls at 0.03-0.05 at N = 4000 (200 Pa and 1000 Pa alike),
+  converges at N = 1000; 0.15 -> converges at N = 4000 (2 seeds, 200 and 1000 Pa) and
+  N = 16000; 0.12 converges. DT_CONTACT = 0.12 (a margin of 1.7 below the stall) leaves the
+  default factor 0.2 untouched up to ~3 kPa at E = 1e5 (dt / (g T_c) = 0.100 at 1000 Pa, 0.116
+  at 2500 Pa) and caps larger factors: 0.4 and 0.6 run with the capped dt (recorded:
+  timestep_capped, timestep_contact_ratio = dt / T_c, contact_period_min). The cap changes
+  with the pressure (auto_pressure re-derives dt).
 
 Density scaling. The particle density is multiplied by s = packing.density_scaling (recorded).
 A static equilibrium does not depend on the masses: the end state obeys the same equations.
@@ -54,7 +72,7 @@ Protocol.
    pressure control.
 3. Settling. A stage is settled when |P/P_target - 1| < SETTLE_FACTOR x pressure_tolerance,
    the unbalanced-force ratio < SETTLE_FACTOR x unbalanced_force and the contacts bear the load
-   (non-rattlers' Z >= Z_BEARING, >= BEARING_FRACTION of the spheres; a hot gas
+   (non-rattlers' Z >= Z_BEARING, >= BEARING_FRACTION of the solid volume; a hot gas
    can show the pressure too), or stalled: pressure on target and the porosity moved less
    than STALL_FRACTION x tolerance over STALL_CHECKS check intervals (slow creep).
 4. Friction reduction (Chareyre et al. 2002): while the porosity is above target + tolerance,
@@ -69,10 +87,27 @@ Protocol.
 5. Final equilibrium: |P/P_target - 1| < pressure_tolerance, unbalanced-force ratio <
    unbalanced_force, checked every CHECK_STEPS steps, porosity (the scene's definition)
    within porosity_tolerance of the target; otherwise back to 4.
+   Stalled forces: while settling without the porosity stall (final equilibrium, lock,
+   friction 0), a packing whose pressure is on target (SETTLE_FACTOR x tolerance), whose
+   porosity has stopped moving and whose unbalanced force has made no new minimum
+   (UNB_PROGRESS below the best) for a window of checks is stalled. Then the period of the
+   stiffest actual contact is measured (every contact of the current packing, Hertz tangent
+   stiffness at its overlap, Sim.contact_period_min): if dt exceeds DT_CONTACT x g x that
+   period (the cap's estimate missed), the forces are the noise of a too large time step:
+   DEMError naming packing.timestep_factor, dt / T_c and the factor to use, instead of running
+   the step budget out. Otherwise it is a slow creep (stiff packings: E = 1e10 at 1 MPa
+   stalls for > 9000 steps at dt / T_c = 0.02 and then converges) and the window doubles.
+   The window: at least UNB_STALL_CHECKS checks, UNB_STALL_CYCLES periods of the slowest
+   elastic mode (N^(1/3) mean contact periods) and UNB_STALL_INERTIAL inertial times
+   d sqrt(rho/P) (stiff particles rearrange over ~sqrt(E/P) steps): 8000 steps for AGM at
+   N = 4000, 131000 at E = 1e9, 200 Pa.
 6. Unreachable targets: above target at friction 0 -> TargetUnreachable naming the pressure
    to try, or with packing.auto_pressure the pressure is changed (secant on log P, at most
    x AUTO_MAX_FACTOR per step, never above AUTO_MAX_PRESSURE_RATIO x E) and re-settled;
-   below target at the initial friction -> TargetUnreachable naming what to change.
+   below target at the initial friction -> TargetUnreachable naming what to change, but
+   only once the packing is shown to be at rest (settled, or the stalled-forces DEMError
+   above): an unstable integration compacts a packing at any friction (timestep_factor 0.6
+   used to reach porosity 0.24 at 50 deg and 1000 Pa and blamed pressure and friction).
 
 Unbalanced-force ratio (Yade's definition): mean over spheres of |sum of contact forces|
 over the mean normal contact force; damping forces excluded (`fix store/force` before `fix
@@ -105,7 +140,7 @@ F_JAM = 0.3            # ... or when the pressure exceeds F_JAM x target
 F_APPROACH = 0.8       # ... and F_APPROACH x target pressure (approach at I_SETTLE)
 Z_SOLID = 2.5          # a settled packing has at least this coordination number
 Z_BEARING = 3.0        # ... and its non-rattlers (>= 2 contacts) at least this one
-BEARING_FRACTION = 0.25  # ... which are at least this share of the spheres
+BEARING_FRACTION = 0.25  # ... which hold at least this share of the solid volume
 I_MAX_SIM = 0.3        # largest inertial number of the simulated (scaled) dynamics
 STOP_SHIFT = 0.25      # stop a friction stage at porosity target + STOP_SHIFT x tolerance
 SETTLE_FACTOR = 3.0    # intermediate stages: looser equilibrium criterion
@@ -121,6 +156,12 @@ STALL_FRACTION = 0.2   # ... this x tolerance over STALL_CHECKS check intervals
 AUTO_MAX_STEPS = 12    # auto_pressure: pressure adjustments at most
 LOCK_INTEGRAL_OFF = True
 MAX_ITERATIONS = 60    # friction stages, restores and pressure changes at most
+OVERLAP_MAX_COEFF = 15.0   # largest contact overlap delta/R* ~ this x (P/E*)^(2/3) (measured)
+DT_CONTACT = 0.12      # time step <= DT_CONTACT x damping factor x stiffest contact period
+UNB_STALL_CHECKS = 40  # no progress of the unbalanced force over this many checks ...
+UNB_STALL_CYCLES = 4.0  # ... and this many slowest-mode periods (N^(1/3) contact periods)
+UNB_STALL_INERTIAL = 10.0  # ... and this many inertial times d sqrt(rho/P) (rearrangements)
+UNB_PROGRESS = 0.1     # progress: a new minimum this fraction below the best so far
 
 
 class DEMError(RuntimeError):
@@ -169,6 +210,10 @@ class DEMSettings:
     rate_settle: float = 0.0                # [1/s]
     gain_settle: float = 0.0                # [1/s]
     rolling: str = ""                       # the LAMMPS 'rolling ...' words
+    overlap_ratio_max_estimate: float = 0.0  # largest delta / R* expected at the pressure
+    contact_period_min: float = 0.0         # of the stiffest expected contact [s]
+    timestep_contact_ratio: float = 0.0     # timestep / contact_period_min
+    timestep_capped: bool = False           # the contact-period cap set the time step
     extra: dict[str, Any] = field(default_factory=dict)
 
     def report(self) -> dict[str, Any]:
@@ -199,6 +244,18 @@ def rayleigh_time(radius: float, density: float, youngs_modulus: float, nu: floa
     """Rayleigh time pi r sqrt(rho/G) / (0.1631 nu + 0.8766) [s]."""
     g = youngs_modulus / (2.0 * (1.0 + nu))
     return math.pi * radius * math.sqrt(density / g) / (0.1631 * nu + 0.8766)
+
+
+def contact_period(r1: float, r2: float, density: float, youngs_modulus: float, nu: float,
+                   overlap_ratio: float) -> float:
+    """Period 2 pi sqrt(m*/k) [s] of a Hertz contact between spheres r1, r2 at the overlap
+    delta = overlap_ratio x R* (R* = r1 r2 / (r1 + r2), m* = m1 m2 / (m1 + m2)), with the
+    tangent stiffness k = dF/d delta = 2 E* sqrt(R* delta), E* = E / (2 (1 - nu^2))."""
+    e_star = youngs_modulus / (2.0 * (1.0 - nu**2))
+    rs = r1 * r2 / (r1 + r2)
+    k = 2.0 * e_star * rs * math.sqrt(max(overlap_ratio, 1e-12))
+    m1, m2 = (density * 4.0 / 3.0 * math.pi * x**3 for x in (r1, r2))
+    return 2.0 * math.pi * math.sqrt(m1 * m2 / (m1 + m2) / k)
 
 
 def hertz_overlap_ratio(pressure: float, youngs_modulus: float, nu: float,
@@ -232,8 +289,31 @@ def derive_settings(scene, radii: np.ndarray) -> DEMSettings:
         friction_factor=float(p["friction_factor"]), auto_pressure=bool(p["auto_pressure"]),
         max_steps=int(p["max_steps"]), initial_solid_fraction=float(p["initial_solid_fraction"]),
         seed=int(scene.seed), timestep_factor=float(p["timestep_factor"]))
+    check_periodic_box(st)
     update_rates(st)
     return st
+
+
+def check_periodic_box(st: DEMSettings) -> None:
+    """A periodic box must stay wider than 2 (r_1 + r_2), r_1, r_2 the two largest radii:
+    else a sphere can touch two images of another, which LAMMPS handles but the minimum-image
+    contacts, stresses and pore network downstream do not. The final side is estimated from
+    the target porosity, (sum V_sphere / (1 - phi))^(1/3). Raises DEMError naming
+    packing.n_particles (a few huge spheres in a small sample)."""
+    if st.boundary != "periodic":
+        return
+    r = np.sort(st.radii)[::-1]
+    need = 2.0 * (r[0] + r[1])
+    vs = 4.0 / 3.0 * math.pi * float(np.sum(r**3))
+    side = (vs / (1.0 - st.porosity_target)) ** (1.0 / 3.0)
+    if side <= need:
+        n_min = math.ceil(st.n * (need / side) ** 3 * 1.2)
+        raise DEMError(
+            f"packing.n_particles = {st.n}: the periodic box would end at side {side:.3g} m "
+            f"(porosity {st.porosity_target}), not wider than the sum of the two largest "
+            f"diameters, 2 (r1 + r2) = {need:.3g} m: a sphere would touch two images of "
+            f"another; raise packing.n_particles (to ~{n_min} or more for this size "
+            "distribution) or use packing.boundary = 'walls'")
 
 
 def update_rates(st: DEMSettings) -> None:
@@ -242,8 +322,18 @@ def update_rates(st: DEMSettings) -> None:
     e, nu, rho = st.youngs_modulus, st.poisson_ratio, st.density
     st.rayleigh_time = rayleigh_time(float(r.min()), rho, e, nu)
     zt = tangential_damping_ratio(st.restitution, nu)
-    st.damping_timestep_factor = math.sqrt(1.0 + zt * zt) - zt
-    st.timestep = st.timestep_factor * st.rayleigh_time * st.damping_timestep_factor
+    g = math.sqrt(1.0 + zt * zt) - zt
+    st.damping_timestep_factor = g
+    # the stiffest expected contact: two of the smallest spheres at the largest overlap
+    st.overlap_ratio_max_estimate = OVERLAP_MAX_COEFF * (
+        st.pressure / (e / (2.0 * (1.0 - nu**2)))) ** (2.0 / 3.0)
+    st.contact_period_min = contact_period(float(r.min()), float(r.min()), rho, e, nu,
+                                           st.overlap_ratio_max_estimate)
+    dt_rayleigh = st.timestep_factor * st.rayleigh_time * g
+    dt_contact = DT_CONTACT * g * st.contact_period_min
+    st.timestep_capped = dt_contact < dt_rayleigh
+    st.timestep = min(dt_rayleigh, dt_contact)
+    st.timestep_contact_ratio = st.timestep / st.contact_period_min
     r_mean = float(r.mean())
     d_mean = 2.0 * r_mean
     st.skin = SKIN_FACTOR * r_mean
@@ -288,15 +378,21 @@ class State:
     halted: bool = False
     coordination_bearing: float = float("nan")  # mean Z of spheres with >= 2 contacts
     bearing_fraction: float = float("nan")      # share of spheres with >= 2 contacts
+    bearing_volume_fraction: float = float("nan")   # their share of the solid volume
 
     def load_bearing(self) -> bool:
         """A contact network carries the load: enough non-rattlers, well connected. (The mean
         Z over all spheres is not enough: wide size distributions at low pressure leave half
-        the spheres as rattlers while the rest carry the load with Z ~ 4.)"""
+        the spheres as rattlers while the rest carry the load with Z ~ 4.) 'Enough' is a share
+        of the solid volume, not of the number: 17 huge spheres among 2000 tiny ones carry the
+        load with Z ~ 34 each while 87 % of the tiny ones are rattlers (an equilibrium with
+        unbalanced force 1e-5 that a number share of 0.14 never accepted)."""
         if self.coordination_bearing != self.coordination_bearing:  # NaN: not measured
             return self.coordination >= Z_SOLID
-        return (self.coordination_bearing >= Z_BEARING
-                and self.bearing_fraction >= BEARING_FRACTION)
+        share = (self.bearing_volume_fraction
+                 if self.bearing_volume_fraction == self.bearing_volume_fraction
+                 else self.bearing_fraction)
+        return self.coordination_bearing >= Z_BEARING and share >= BEARING_FRACTION
 
 
 class Sim(Protocol):
@@ -308,6 +404,7 @@ class Sim(Protocol):
     def run(self, nsteps: int, halt: tuple | None = None) -> State: ...
     def void_porosity(self) -> float: ...
     def mean_overlap_ratio(self) -> float: ...
+    def contact_period_min(self) -> float: ...
     def quench(self) -> None: ...
     def checkpoint(self, name: str) -> None: ...
     def restore(self, name: str) -> None: ...
@@ -383,7 +480,9 @@ class Loop:
                 f"force {s.unbalanced:.3g}, friction {self.deg():.3g} deg" if s else "nothing")
         return (f"DEM step budget packing.max_steps = {self.st.max_steps} used up in phase "
                 f"'{self.phase}' ({what}); raise packing.max_steps (stiff particles need "
-                "~sqrt(E/P) times more steps)")
+                "~sqrt(E/P) times more steps), or, if the unbalanced force does not fall, "
+                f"lower packing.timestep_factor (now {self.st.timestep_factor}: the time step "
+                f"is {self.st.timestep_contact_ratio:.3g} x the stiffest contact period)")
 
     def settled(self, s: State, strict: bool) -> bool:
         """Pressure on target and forces balanced, in a load-bearing packing (a hot gas of
@@ -402,17 +501,33 @@ class Loop:
         """
         noisy = 0
         trace: list[float] = []
+        best, since = math.inf, 0
+        window = self.unbalanced_stall_checks()
         while True:
             s = self._run(CHECK_STEPS, halt)
             if s.halted or self.settled(s, strict):
                 return s
             trace.append(self.porosity_of(s))
-            if (stall and len(trace) > STALL_CHECKS and s.load_bearing()
-                    and abs(trace[-1] - trace[-1 - STALL_CHECKS])
-                    < STALL_FRACTION * self.st.porosity_tolerance
-                    and abs(s.pressure / self.st.pressure - 1.0)
-                    < SETTLE_FACTOR * self.st.pressure_tolerance):
+            if s.unbalanced < (1.0 - UNB_PROGRESS) * best:
+                best, since = s.unbalanced, 0
+            else:
+                since += 1
+            at_rest = (len(trace) > STALL_CHECKS and s.load_bearing()
+                       and abs(trace[-1] - trace[-1 - STALL_CHECKS])
+                       < STALL_FRACTION * self.st.porosity_tolerance
+                       and abs(s.pressure / self.st.pressure - 1.0)
+                       < SETTLE_FACTOR * self.st.pressure_tolerance)
+            if stall and at_rest:
                 return s
+            # pressure and porosity on target, the unbalanced force stuck: the integration
+            # noise of a too large time step (checked on the actual contacts) or a slow creep
+            if at_rest and since >= window:
+                tc = self.sim.contact_period_min()
+                limit = DT_CONTACT * self.st.damping_timestep_factor
+                if tc == tc and self.st.timestep / tc > limit:
+                    raise DEMError(self._stalled_message(s, best, since, tc))
+                # the time step is small against every contact: a slow creep, keep going
+                since, window = 0, 2 * window
             # boiling: spheres at rest whose forces never balance (unstable integration)
             if s.unbalanced > 0.2 and s.kinetic_energy < 1e-12 * self._elastic_scale(s):
                 noisy += 1
@@ -424,6 +539,33 @@ class Loop:
                         "material.restitution")
             else:
                 noisy = 0
+
+    def unbalanced_stall_checks(self) -> int:
+        """Checks without progress of the unbalanced force that mean a stall: at least
+        UNB_STALL_CHECKS, UNB_STALL_CYCLES periods of the slowest elastic mode of the packing
+        (~ N^(1/3) contact periods of a mean sphere) and UNB_STALL_INERTIAL inertial times
+        d sqrt(rho/P) (the time scale of rearrangements: sqrt(E/P) steps, long for stiff
+        particles at low pressure)."""
+        st = self.st
+        cycle = st.n ** (1.0 / 3.0) * st.contact_period / st.timestep
+        t_inertial = 2.0 * float(st.radii.mean()) * math.sqrt(st.density / st.pressure)
+        steps = max(UNB_STALL_CYCLES * cycle, UNB_STALL_INERTIAL * t_inertial / st.timestep)
+        return max(UNB_STALL_CHECKS, math.ceil(steps / CHECK_STEPS))
+
+    def _stalled_message(self, s: State, best: float, since: int, tc: float) -> str:
+        st = self.st
+        g = st.damping_timestep_factor
+        factor = DT_CONTACT * tc / st.rayleigh_time     # dt = DT_CONTACT g tc
+        return (
+            f"the forces do not balance: unbalanced force {s.unbalanced:.3g} (best "
+            f"{best:.3g}, criterion {st.unbalanced_force}) without progress over "
+            f"{since * CHECK_STEPS} steps while the pressure ({s.pressure:.4g} Pa) and the "
+            f"porosity ({self.porosity_of(s):.4f}) are at rest, in phase '{self.phase}': the "
+            f"time step {st.timestep:.3g} s is {st.timestep / tc:.3g} x the period of the "
+            f"stiffest contact ({tc:.3g} s; expected {st.contact_period_min:.3g} s, stable "
+            f"up to {DT_CONTACT * g:.3g} x) and {st.timestep / st.rayleigh_time:.3g} x the "
+            "Rayleigh time: too large for a quiet equilibrium; lower "
+            f"packing.timestep_factor (now {st.timestep_factor}; below ~{factor:.2g})")
 
     def _elastic_scale(self, s: State) -> float:
         return abs(s.pressure) * s.volume * self.st.overlap_ratio_estimate
@@ -513,6 +655,12 @@ class Loop:
                 s = self.raise_pressure(s, phi)     # frictionless: the pressure goes back
                 continue
             if phi < target - tol:
+                if saved is None and not self.settled(s, strict=False):
+                    # stopped as 'at rest' with unbalanced forces: make sure it is an
+                    # equilibrium (an unstable integration compacts a packing at any friction)
+                    s = self.settle(strict=False)
+                    self.record(s, "settle", self.exact_porosity(s))
+                    continue
                 if saved is None:
                     raise TargetUnreachable(
                         f"porosity {phi:.4f} already at the initial friction "

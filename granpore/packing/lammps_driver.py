@@ -159,7 +159,8 @@ class Sim:
 
     def set_control(self, pressure: float, gain: float, maxrate: float) -> None:
         self.control = (pressure, gain, maxrate)
-        self._vars(ptarget=pressure, gain=gain, maxrate=maxrate)
+        self._vars(ptarget=pressure, gain=gain, maxrate=maxrate, dt=self.st.timestep)
+        self._cmd("timestep ${dt}")     # the contact-period cap depends on the pressure
         self._cmd("unfix press")
         self._cmd("include ${inputs}/granpore_compress.in")
         self.pre = True
@@ -213,6 +214,7 @@ class Sim:
                      coordination=float(th["v_coordination"]),
                      coordination_bearing=float(th["v_zmech"]),
                      bearing_fraction=float(th["v_bearing_fraction"]),
+                     bearing_volume_fraction=float(th["v_bearing_volume_fraction"]),
                      unbalanced=float(th["v_unbalanced"]), kinetic_energy=float(th["KinEng"]),
                      volume=float(th["Volume"]), halted=halted)
 
@@ -243,6 +245,22 @@ class Sim:
         if len(c) == 0:
             return float("nan")
         return float(np.mean(c.overlap / (0.5 * (p.radii[c.i] + p.radii[c.j]))))
+
+    def contact_period_min(self) -> float:
+        """Shortest Hertz contact period 2 pi sqrt(m*/k) [s] over the current contacts, k =
+        2 E* sqrt(R* delta) at each contact's overlap (nan without contacts)."""
+        from .contacts import contacts
+
+        p = self.packing()
+        c = contacts(p)
+        if len(c) == 0:
+            return float("nan")
+        st = self.st
+        r1, r2 = p.radii[c.i], p.radii[c.j]
+        e_star = st.youngs_modulus / (2.0 * (1.0 - st.poisson_ratio**2))
+        k = 2.0 * e_star * np.sqrt(r1 * r2 / (r1 + r2) * c.overlap)
+        m1, m2 = (st.density * 4.0 / 3.0 * math.pi * x**3 for x in (r1, r2))
+        return float(np.min(2.0 * math.pi * np.sqrt(m1 * m2 / (m1 + m2) / k)))
 
     def quench(self) -> None:
         """Set all velocities and angular velocities to zero (stops inertial sliding)."""
@@ -506,7 +524,8 @@ def _run_serial(st, datafile, wd, logfile, progress, rank: int = 0):
         rep["final_state"] = {"pressure": state.pressure, "unbalanced": state.unbalanced,
                               "porosity_nominal": state.porosity_nominal,
                               "pressure_virial": state.pressure_virial,
-                              "coordination_lammps": state.coordination}
+                              "coordination_lammps": state.coordination,
+                              "kinetic_energy": state.kinetic_energy}
     finally:
         sim.close()
         (wd / "stage.restart").unlink(missing_ok=True)
@@ -541,6 +560,8 @@ def _report(scene, st: DEMSettings, packing: Packing, rep: dict, wall: float,
         "pressure_virial": final.get("pressure_virial"),
         "pressure_initial": rep.get("pressure_initial"),
         "unbalanced_force": final.get("unbalanced"),
+        # translational kinetic energy [J] of the final state (LAMMPS 'ke', scaled density)
+        "kinetic_energy": final.get("kinetic_energy"),
         "coordination_number": coordination_number(packing, c),
         **bearing_coordination(packing, c),
         **ov,
@@ -553,6 +574,9 @@ def _report(scene, st: DEMSettings, packing: Packing, rep: dict, wall: float,
         "timestep": st.timestep,
         "rayleigh_time": st.rayleigh_time,
         "timestep_factor": st.timestep_factor,
+        "timestep_capped": st.timestep_capped,
+        "timestep_contact_ratio": st.timestep_contact_ratio,
+        "contact_period_min": st.contact_period_min,
         "damping_timestep_factor": st.damping_timestep_factor,
         "density_scaling": st.density_scaling,
         "particle_density": st.density,
@@ -655,7 +679,8 @@ def _worker(spec_path: str) -> int:
         rep["final_state"] = {"pressure": state.pressure, "unbalanced": state.unbalanced,
                               "porosity_nominal": state.porosity_nominal,
                               "pressure_virial": state.pressure_virial,
-                              "coordination_lammps": state.coordination}
+                              "coordination_lammps": state.coordination,
+                              "kinetic_energy": state.kinetic_energy}
         if rank == 0:
             np.savez(wd / "dem_result.npz", positions=packing.positions, radii=packing.radii,
                      lower=packing.lower, upper=packing.upper)
