@@ -67,8 +67,11 @@ def scene(n=200, porosity=0.40, pressure=200.0, tol=0.01, seed=3, **kw):
                       "friction_deg": 50.0,
                       "psd": {"kind": "normal", "mean": 150e-6, "sd": 30e-6,
                               "min_radius": 60e-6}},
+         # the equilibrium these tests were designed at (the defaults are looser since the
+         # error-vs-run-time study; the virial check below needs the stricter state)
          "packing": {"n_particles": n, "porosity": porosity, "pressure": pressure,
-                     "porosity_tolerance": tol}}
+                     "porosity_tolerance": tol, "pressure_tolerance": 0.02,
+                     "unbalanced_force": 0.01, "friction_factor": 0.5}}
     for k, v in kw.items():
         node = d
         *path, last = k.split("__")
