@@ -184,7 +184,7 @@ def test_error_vs_runtime_quick_converges_with_pc_steps(evr_quick):
 
 
 # ============================================================ stability: quick run
-KNOWN_FAILURES = {"radii x1.6 (nominal porosity < 0)"}   # network volumes, see below
+KNOWN_FAILURES: set[str] = set()
 
 
 @pytest.fixture(scope="module")
@@ -225,11 +225,12 @@ def test_stability_quick_all_converged_or_clear_errors(stab_quick):
     assert set(rows["FCC lattice, spacing 1.0"]["fits"]) == set(stab.ALL_PROCESSES)
 
 
-@pytest.mark.xfail(strict=True, reason="network unit volumes at extreme overlaps (issue 6 "
-                   "report): porosity_network 0.97 for a true void fraction 0.001")
 def test_stability_quick_extreme_overlap_case(stab_quick):
+    """Radii x1.6 (true void 0.001): the volume model refuses, naming the cause."""
     rows, _ = stab_quick
-    assert rows["radii x1.6 (nominal porosity < 0)"]["outcome"] != "FAILURE"
+    r = rows["radii x1.6 (nominal porosity < 0)"]
+    assert r["outcome"] == "clear error"
+    assert r["message"].startswith("NetworkError: volume model")
 
 
 # ============================================================ lattices (analytic)
@@ -362,9 +363,6 @@ def test_unit_volumes_match_monte_carlo_at_dem_like_overlaps():
     assert chi2 < 1.5 and zmax < 6.0
 
 
-@pytest.mark.xfail(strict=True, reason="pore-unit volumes misallocated at extreme overlaps: "
-                   "lens correction and ball excess not moved with the parts leaving a unit "
-                   "(issue 6 report)")
 def test_unit_volumes_match_monte_carlo_at_extreme_overlaps():
     """SC lattice at spacing 0.76 (overlap 0.48 R), jittered: the total is right, but the lens
     parts that leave their edge's tetrahedra are subtracted in the wrong units."""
@@ -375,8 +373,6 @@ def test_unit_volumes_match_monte_carlo_at_extreme_overlaps():
     assert chi2 < 1.5 and zmax < 6.0
 
 
-@pytest.mark.xfail(strict=True, reason="total void overestimated once units are clipped at "
-                   "zero void (issue 6 report)")
 def test_network_porosity_exact_lattice_extreme_overlap():
     """SC lattice at spacing 0.72 (overlap 0.56 R, still only pair overlaps: the lens formula is
     exact): network porosity 0.0554 against the exact 0.0459."""
@@ -388,34 +384,60 @@ def test_network_porosity_exact_lattice_extreme_overlap():
                                                              abs=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="a ball's part beyond the opposite face goes to the "
-                   "adjacent unit only, though it reaches through it (issue 6 report)")
 def test_network_porosity_size_ratio_10_without_overlaps():
-    """6 spheres of radius 10 and 600 of radius 1, no two overlapping: the void is exactly the
-    box minus the spheres, and no unit can hold more solid than its own volume."""
+    """6 spheres of radius 10 and 300 of radius 1 placed by random sequential addition, no two
+    overlapping: the void is exactly the box minus the spheres, no unit is negative or clipped
+    (a big ball reaches through several units), and every unit agrees with Monte Carlo."""
+    from granpore.network.build import build_network
+    from granpore.network.testing import rsa_packing
+
+    r = np.concatenate([np.full(6, 10.0), np.full(300, 1.0)])
+    side = (4.0 / 3.0 * math.pi * np.sum(r**3) / 0.3) ** (1 / 3)
+    pk = rsa_packing(len(r), r, side, seed=3)
+    net = build_network(pk, pore_radius=False)
+    vi = net.metadata["volume_info"]
+    assert vi["clipped_units"] == 0 and np.all(net.pore_volume >= 0)
+    assert vi["foreign_ball_parts"] > 0            # balls meeting units they are no vertex of
+    assert net.metadata["porosity_network"] == pytest.approx(pk.nominal_porosity, abs=1e-12)
+    chi2, zmax = _chi2(pk, 300_000)
+    assert chi2 < 1.5 and zmax < 6.0
+
+
+def test_size_ratio_10_with_small_overlaps_matches_monte_carlo():
+    """The stability case: huge spheres placed apart, tiny ones overlapping each other."""
     from granpore.network.build import build_network
 
     pk = stab._bimodal_rsa(1.0, 600, 6)
     net = build_network(pk, pore_radius=False)
     assert net.metadata["volume_info"]["clipped_units"] == 0
-    assert net.metadata["porosity_network"] == pytest.approx(pk.nominal_porosity, abs=1e-12)
+    phi, se = stab.mc_void_fraction(pk, 400_000, seed=2)
+    assert abs(net.metadata["porosity_network"] - phi) < 4 * se
 
 
 # ============================================================ DEM initial cloud
-@pytest.mark.xfail(strict=True, reason="random_cloud accepts small spheres before every large "
-                   "one is placed (issue 6 report)")
-def test_initial_cloud_few_huge_many_tiny():
+@pytest.mark.parametrize("periodic", [True, False])
+def test_initial_cloud_few_huge_many_tiny(periodic):
     """17 spheres of radius 10 and 2000 of radius 1 at solid fraction 0.1 (the huge ones fill
-    9 %): random addition largest first places them all."""
+    9 %): random addition by size class, largest first, places them all without overlap
+    (batches over all sizes found no hole for a late huge sphere), in the same order of the
+    radii as given, deterministically in the seed; with walls every sphere lies inside."""
     from granpore.packing.dem_cloud import cube_side, random_cloud
 
-    r = np.concatenate([np.full(17, 10.0), np.full(2000, 1.0)])
+    rng0 = np.random.default_rng(7)
+    r = rng0.permutation(np.concatenate([np.full(17, 10.0), np.full(2000, 1.0)]))
     side = cube_side(r, 0.1)
-    x = random_cloud(r, side, np.random.default_rng(1))
+    x = random_cloud(r, side, np.random.default_rng(1), periodic=periodic)
     d = x[:, None, :] - x[None]
-    d -= side * np.round(d / side)
+    if periodic:
+        d -= side * np.round(d / side)
     dist = np.sqrt((d**2).sum(-1)) + np.eye(len(r)) * 1e9
     assert np.all(dist >= r[:, None] + r[None] - 1e-9)
+    if periodic:
+        assert np.all((x >= 0) & (x < side))
+    else:
+        assert np.all((x - r[:, None] >= 0) & (x + r[:, None] <= side))
+    np.testing.assert_array_equal(x, random_cloud(r, side, np.random.default_rng(1),
+                                                  periodic=periodic))
 
 
 # ============================================================ stability helpers

@@ -13,10 +13,12 @@ N = N_BASE spheres unless the axis is N:
   size     a few huge and many tiny spheres (diameter ratio 10) through the DEM (a sieve
            curve with two narrow classes) and without it (random sequential addition)
   lattice  exact SC, BCC, FCC lattices (degenerate triangulations), touching and 5 %
-           overlapping, built with granpore.network.testing (no DEM)
+           overlapping, and SC at 0.72 of touching (pair lenses of 0.56 R reaching past their
+           edges' units), built with granpore.network.testing (no DEM)
   timestep timestep_factor 0.4, 0.6, 1.0 (near and past the integrator's stability limit)
-  overlap  heavily overlapping packings: radii of a random packing blown up (nominal porosity
-           below 0), and spheres hidden inside others (empty power cells)
+  overlap  heavily overlapping packings: radii of a random packing blown up (x1.25: true void
+           0.06; x1.6: nominal porosity below 0; both expected to be refused by the network's
+           volume model, NetworkError), and spheres hidden inside others (empty power cells)
 Every case runs all four processes (primary drainage, main imbibition, primary imbibition,
 main drainage) and fits each. Checks per case:
   lost atoms (N out = N in; LAMMPS errors on a lost atom), kinetic energy at the end (absolute
@@ -147,10 +149,15 @@ def cases(quick: bool, work: Path) -> tuple[list[Case], int, int]:
                             lattice=kind, radius=r if sp == 1.0 else None))
     out.append(Case("hidden spheres", "overlap",
                     build=lambda: _hidden(r, 300 if quick else 1500, 15 if quick else 60)))
+    if not quick:   # pairs-only overlaps of 0.56 R, lenses leaving their edges' units
+        out.append(Case("SC lattice, spacing 0.72", "lattice",
+                        build=lambda: _lattice("sc", 6, r, 0.72), lattice="sc"))
+    # three or more spheres sharing much of the solid: the network refuses (NetworkError)
     out.append(Case("radii x1.6 (nominal porosity < 0)", "overlap",
-                    build=lambda: _blown_up(r, 300 if quick else 1500, 1.6)))
+                    build=lambda: _blown_up(r, 300 if quick else 1500, 1.6), expect="error"))
     if not quick:
-        out.append(Case("radii x1.25", "overlap", build=lambda: _blown_up(r, 1500, 1.25)))
+        out.append(Case("radii x1.25", "overlap", build=lambda: _blown_up(r, 1500, 1.25),
+                        expect="error"))
     for c in out:
         if c.build is None:
             c.changes.setdefault("packing.n_particles", n_base)

@@ -1,20 +1,17 @@
 """`build_network`: packing -> regular triangulation -> pore-unit network with exact geometry.
 
-Void volume of a unit (m^3): tetrahedron volume minus, for each vertex sphere, the exact
-ball ∩ tetrahedron (solid-angle sector minus the part that pokes through the opposite face;
-that part is given to the neighbouring unit across the face, so nothing is lost), plus for each
-overlapping vertex pair the lens volume times dihedral angle / 2 pi (the pair overlap counted
-twice by the sectors). Summed over all units this is exactly the box volume minus the
-pair-corrected solid (`Packing.void_porosity`) whenever every overlapping pair is an edge.
-Pair lenses of spheres that are not joined by an edge are not added back: such a lens lies
-inside a third sphere (a triple overlap), where adding it would be wrong.
-Hidden spheres (empty power cell) get no unit. Every point of a hidden ball has a lower power
-with respect to some other sphere, i.e. lies inside another ball, so a hidden sphere adds no
-solid beyond the others: it is counted and reported (metadata, `hidden_spheres`), and its net
-pair-approximated solid max(V_H - sum of its lenses, 0) -- zero by the union bound -- is given
-to the unit containing its centre. (The packing's pair approximation, which adds both of its
-lenses back, overestimates the void there; the network does not.)
-Units never get a negative void (clipped at 0; count and amount in metadata['volume_info']).
+Void volume of a unit (m^3): its tetrahedron's volume minus the solid inside it, computed from
+that tetrahedron alone (volumes.py): every ball meeting it (its 4 vertex balls and any other
+ball or periodic image within reach, e.g. a large sphere reaching through several units)
+by the exact ball ∩ tetrahedron of the signed cone decomposition, minus every overlapping
+pair's lens ∩ tetrahedron (exact), plus the volume shared by three or more balls (a column
+quadrature). Nothing is handed between units, so the units sum to the box volume minus the
+solid, and each is right by itself (tests: per-unit Monte Carlo). Hidden spheres (empty power
+cell) get no unit and are left out of the solid: every point of a hidden ball lies in another
+ball. Rounding-level negative voids are set to 0 and counted (metadata['volume_info']);
+where the overlaps are too large for the model (volume shared by three or more spheres above
+volumes.TRIPLE_LIMIT of the void, or a unit clearly negative) build_network raises
+NetworkError naming the cause instead of returning volumes that cannot be trusted.
 
 Column: top face z = upper[2] is the air reservoir, bottom face z = lower[2] the water
 reservoir. z-periodic packings are cut at z = lower[2]: every unit crossing that plane is
@@ -33,95 +30,68 @@ import time
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
-from ..packing.contacts import contacts, lens_volume
 from ..packing.core import Packing, PackingError
 from . import geometry as geo
+from . import volumes as vol
 from .core import NetworkError, PoreNetwork
 from .triangulation import Triangulation, regular_triangulation
 
 SATURATION_REGIONS = ("internal", "layer")
+VOLUME_CHUNK = 500_000      # tetrahedra per call of the volume kernel (memory bound)
 
 
 # ------------------------------------------------------------------------- volumes
 def unit_void_volumes(tri: Triangulation, X: np.ndarray, R: np.ndarray,
-                      cache: dict | None = None) -> tuple[np.ndarray, dict]:
-    """Void volume [m^3] of every unit of the triangulation (see module docstring)."""
-    M = len(tri.tets)
-    vt, inside, excess, lens = geo.tet_solids(X, R)
-    solid = inside.sum(axis=1) - lens
-    # excess across the face opposite vertex k goes to the neighbour across that face
-    m_idx, k_idx = np.nonzero(excess > 0)
-    nbr = tri.neighbours[m_idx, k_idx]
-    ok = nbr >= 0
-    solid += np.bincount(nbr[ok], weights=excess[m_idx[ok], k_idx[ok]], minlength=M)
-    lost_excess = float(excess[m_idx[~ok], k_idx[~ok]].sum())
-    info = {"transfers": int(len(m_idx)), "lost_excess": lost_excess,
-            "lens_added": float(lens.sum())}
-    # hidden spheres
-    hid = tri.hidden
-    info["hidden_solid"] = 0.0
-    if len(hid):
-        hs, host = _hidden_solid(tri, X, cache)
-        np.add.at(solid, host, hs)
-        info["hidden_solid"] = float(hs.sum())
-    void = vt - solid
-    neg = void < 0
-    info["clipped_units"] = int(neg.sum())
-    info["clipped_volume"] = float(-void[neg].sum())
-    void[neg] = 0.0
-    return void, info
+                      cache: dict | None = None, check: bool = True
+                      ) -> tuple[np.ndarray, dict]:
+    """Void volume [m^3] of every unit of the triangulation, exact per unit (volumes.py):
+    tetrahedron volume minus the balls and pair lenses inside it plus the multiple-overlap
+    correction. check=False skips the trust checks (NetworkError) and returns the raw voids
+    (possibly negative where the overlaps are too large for the model)."""
+    M = len(X)
+    void, vt, corr, info = piece_voids(tri.packing, tri.hidden, X, tri.tets,
+                                       tri.shifts.astype(np.int64), R, np.arange(M), M)
+    if not check:
+        return void, info
+    return vol.check_void(void, vt, corr, info), info
 
 
-def _hidden_solid(tri: Triangulation, X: np.ndarray, cache: dict | None):
-    """Net solid max(V_H - sum lens, 0) of each hidden sphere and the unit containing it."""
-    pk = tri.packing
-    hid = tri.hidden
-    c = cache["contacts"] if cache and "contacts" in cache else contacts(pk)
-    r = pk.radii
-    lens = lens_volume(r[c.i], r[c.j], c.distance)
-    per_sphere = np.bincount(c.i, weights=lens, minlength=pk.n) + np.bincount(
-        c.j, weights=lens, minlength=pk.n)
-    net = np.maximum(4.0 / 3.0 * np.pi * r[hid] ** 3 - per_sphere[hid], 0.0)
-    host = locate(tri, X, pk.positions[hid])
-    return net, host
-
-
-def _tree_frame(pk: Packing, pts: np.ndarray):
-    L = pk.lengths
-    box = np.where(pk.periodic, L, 1e3 * L.max())
-    y = pts - pk.lower
-    y = np.where(pk.periodic, np.mod(y, L), y + 0.5 * box)
-    y = np.where(y >= box, 0.0, y)
-    return y, box
-
-
-def locate(tri: Triangulation, X: np.ndarray, pts: np.ndarray, k: int = 24) -> np.ndarray:
-    """Index of the unit containing each point (nearest-centroid candidates, barycentric test)."""
-    pk = tri.packing
-    cen = X.mean(axis=1)
-    yc, box = _tree_frame(pk, cen)
-    yp, _ = _tree_frame(pk, pts)
-    tree = cKDTree(yc, boxsize=box)
-    kk = min(k, len(cen))
-    _, cand = tree.query(yp, k=kk)
-    cand = cand.reshape(len(pts), kk)
-    L = pk.lengths
-    per = np.array(pk.periodic)
-    best = cand[:, 0].copy()
-    bestv = np.full(len(pts), -np.inf)
-    for j in range(kk):
-        t = cand[:, j]
-        v0 = X[t, 0]
-        d = pts - v0
-        d = np.where(per, d - L * np.round(d / L), d)
-        lam = geo._bary((v0 + d)[:, None, :], X[t])[:, 0]
-        m = np.nan_to_num(lam.min(axis=1), nan=-np.inf)
-        better = m > bestv
-        best = np.where(better, t, best)
-        bestv = np.where(better, m, bestv)
-    return best
+def piece_voids(pk: Packing, hidden: np.ndarray, Xp: np.ndarray, vid: np.ndarray,
+                vsh: np.ndarray, VR: np.ndarray, owner: np.ndarray, U: int):
+    """Void, volume [m^3] and info of U units made of the tetrahedra Xp (K,4,3) (owner (K,)),
+    VR the radii of the balls at their vertices (vid/vsh sphere ids and shifts, -1 none)."""
+    active = np.ones(pk.n, bool)
+    active[hidden] = False
+    # spatial order (cells of ~4 mean radii) for memory locality; results scattered back
+    g = Xp.mean(axis=1)
+    h = 4.0 * float(pk.radii.mean())
+    c = np.floor((g - g.min(axis=0)) / h).astype(np.int64) if len(g) else np.zeros((0, 3), int)
+    nc = c.max(axis=0) + 1 if len(g) else np.ones(3, int)
+    perm = np.argsort((c[:, 0] * nc[1] + c[:, 1]) * nc[2] + c[:, 2], kind="stable")
+    parts = [(np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64),
+              np.zeros(0, np.int64), np.zeros(0))]
+    for a in range(0, len(Xp), VOLUME_CHUNK):     # bounded memory for huge packings
+        sel = perm[a:a + VOLUME_CHUNK]
+        Xs = np.ascontiguousarray(Xp[sel], float)
+        cptr, cpos, crad, _ = vol.candidate_balls(Xs, vid[sel], vsh[sel], pk.positions,
+                                                  pk.radii, pk.lower, pk.lengths, pk.periodic,
+                                                  active)
+        parts.append(vol.solid_kernel(Xs, np.ascontiguousarray(VR[sel], float), cptr, cpos,
+                                      crad, vol.TRIPLE_GRID))
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(len(perm))
+    vt, solid, nball, nclip, ntrip, corr = (np.concatenate(z)[inv] for z in zip(*parts))
+    vt_u = np.bincount(owner, weights=vt, minlength=U)
+    void = vt_u - np.bincount(owner, weights=solid, minlength=U)
+    corr_u = np.bincount(owner, weights=corr, minlength=U)
+    info = {"foreign_ball_parts": int(nball.sum()), "clipped_lenses": int(nclip.sum()),
+            "hidden_spheres_left_out": int(len(hidden)),
+            "n_triple_overlaps": int(ntrip.sum()),
+            "triple_overlap_volume": float(corr.sum())}
+    vsum = float(void.sum())
+    info["triple_overlap_share"] = float(corr.sum()) / vsum if vsum > 0 else float("inf")
+    return void, vt_u, corr_u, info
 
 
 # -------------------------------------------------------------------------- throats

@@ -137,7 +137,10 @@ def check_regular(tri, tol: float = 1e-6) -> int:
 
 def void_fraction_mc(packing, n: int = 1_000_000, seed: int = 0) -> tuple[float, float]:
     """Independent, vectorised Monte Carlo void fraction of a packing (true void: a point is
-    solid when it lies in any ball; periodic axes wrap, walls bound the box). (value, s.e.)"""
+    solid when it lies in any ball; periodic axes wrap, walls bound the box). (value, s.e.)
+    Balls are grouped in radius classes (factor 2 within a class), each with its own tree and
+    query radius, so a large ball is never crowded out of the nearest-neighbour list by many
+    small ones (size ratio 10)."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(seed)
@@ -147,20 +150,28 @@ def void_fraction_mc(packing, n: int = 1_000_000, seed: int = 0) -> tuple[float,
     x = packing.positions - lo
     x = np.where(per, np.mod(x, L), x + 0.5 * box)
     x = np.where(x >= box, 0.0, x)
-    tree = cKDTree(x, boxsize=box)
-    rmax = float(packing.radii.max())
+    r = packing.radii
+    cls = np.floor(np.log2(r.max() / r)).astype(int)
+    groups = []
+    for c in np.unique(cls):
+        idx = np.flatnonzero(cls == c)
+        groups.append((cKDTree(x[idx], boxsize=box), r[idx], float(r[idx].max()),
+                       min(32, len(idx))))
     solid = 0
     done = 0
     while done < n:
         m = min(200_000, n - done)
         pts = rng.random((m, 3)) * L
         pts = np.where(per, pts, pts + 0.5 * box)
-        d, idx = tree.query(pts, k=min(32, packing.n), distance_upper_bound=rmax)
-        d = d.reshape(m, -1)
-        idx = idx.reshape(m, -1)
-        ok = idx < packing.n
-        rr = np.where(ok, packing.radii[np.minimum(idx, packing.n - 1)], 0.0)
-        solid += int(np.sum(np.any(ok & (d < rr), axis=1)))
+        hit = np.zeros(m, bool)
+        for tree, rr_, rmax, k in groups:
+            d, idx = tree.query(pts, k=k, distance_upper_bound=rmax)
+            d = d.reshape(m, -1)
+            idx = idx.reshape(m, -1)
+            ok = idx < len(rr_)
+            rr = np.where(ok, rr_[np.minimum(idx, len(rr_) - 1)], 0.0)
+            hit |= np.any(ok & (d < rr), axis=1)
+        solid += int(np.sum(hit))
         done += m
     phi = 1.0 - solid / n
     return phi, float(np.sqrt(phi * (1 - phi) / n))

@@ -11,9 +11,10 @@ the box are the wall units, with a wall as a fourth 'vertex', as in Yade's pore-
 A prism sits on every face of a kept tetrahedron whose dual power edge leaves the box through
 a wall; prisms sharing (p, q, W) are neighbours, unmatched ones meet an edge unit, unmatched
 edge faces a corner unit. In `pore_spheres` a wall is coded -1 - w with w = 2 axis + (0 lower,
-1 upper). Geometry: volumes from the region's boundary triangles; ball ∩ region exact
-(solid-angle sectors minus the parts beyond the faces: beyond a wall the solid is outside the
-box, beyond a face it is handed to the neighbour); pair lenses by dihedral angle; throat
+1 upper). Geometry: each wall unit (convex) is fanned from its centroid into tetrahedra over
+its boundary triangles, and the solid of every unit comes from the same exact per-tetrahedron
+kernel as the interior units (volumes.py: every ball and lens meeting it, nothing handed
+between units; solid beyond a wall lies in no unit, i.e. outside the box); throat
 circles tangent to two circles and the wall line (or one circle and two lines, closed form);
 inscribed spheres tangent to the spheres and the walls (same light-cone solver). Units on the
 z walls are the reservoirs (bottom water, top air); units on lateral walls are boundary units
@@ -27,10 +28,10 @@ import time
 
 import numpy as np
 
-from ..packing.contacts import lens_volume
 from ..packing.core import Packing
 from . import geometry as geo
-from .build import FACE_VERTS, SATURATION_REGIONS, _throats, unit_void_volumes
+from . import volumes as vol
+from .build import FACE_VERTS, SATURATION_REGIONS, _throats, piece_voids
 from .core import NetworkError, PoreNetwork
 from .triangulation import regular_triangulation
 
@@ -249,17 +250,7 @@ def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = Fals
     # ------------------------------------------------------------------ geometry
     t0 = time.perf_counter()
     R = rad[tri.tets]
-    void_t, vinfo = unit_void_volumes(tri, X, R)   # excess across wall faces: handed below
-    _, _, excess, _ = geo.tet_solids(X, R)
-    void = np.zeros(U)
-    void[:M] = void_t
-    received = np.zeros(U)
-    mi, ki = np.nonzero(excess > 0)
-    tgt = nb[mi, ki]
-    sel = tgt >= M
-    np.add.at(received, tgt[sel], excess[mi[sel], ki[sel]])
     pos = lambda i, s: x[i] + s * L  # noqa: E731
-    W_vol, W_solid = [], []
     groups = []
     if P:
         pts = np.stack([px[:, 0], px[:, 1], px[:, 2]] + [_project(px[:, k], [wcode], pk)
@@ -279,71 +270,26 @@ def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = Fals
                         _project(p0, [w1, w3], pk), _project(p0, [w2, w3], pk),
                         _project(p0, [w1, w2, w3], pk)], 1)
         groups.append((corner_units, pts, _CORNER, [0], None))
-    scale = float(rad.mean())
-    for units, pts, (tris, labels), sph, _ in groups:
+    # every unit as tetrahedra: the kept tetrahedra themselves, each wall unit fanned from
+    # its centroid over its boundary triangles (convex regions); one exact solid kernel
+    pieces = [X]
+    owner = [np.arange(M)]
+    for units, pts, (tris, _), _, _ in groups:
         tris = np.array(tris)
-        labels = np.array(labels)
         o_ = pts.mean(1)
         T = pts[:, tris]                                        # (G, K, 3, 3)
-        vol = np.abs(np.einsum("gki,gki->gk", T[:, :, 0] - o_[:, None], np.cross(
-            T[:, :, 1] - o_[:, None], T[:, :, 2] - o_[:, None]))).sum(1) / 6.0
-        solid = np.zeros(len(units))
-        for k in sph:
-            ck = pts[:, k]
-            rk = rad[ids[units, k]]
-            for t_i, tv in enumerate(tris):
-                if k in tv:
-                    continue
-                tt = T[:, t_i]
-                e1_, e2_, nn = geo._plane_frame(tt[:, 0], tt[:, 1], tt[:, 2])
-                h = np.abs(np.einsum("ij,ij->i", ck - tt[:, 0], nn))
-                area2 = geo._norm(np.cross(tt[:, 1] - tt[:, 0], tt[:, 2] - tt[:, 0]))
-                ok = (h > 1e-12 * scale) & (area2 > 1e-24 * scale**2)
-                om = np.zeros(len(units))
-                om[ok] = np.abs(geo.solid_angle(tt[ok, 0] - ck[ok], tt[ok, 1] - ck[ok],
-                                                tt[ok, 2] - ck[ok]))
-                ex = np.zeros(len(units))
-                if np.any(ok):
-                    ex[ok], _ = geo.ball_face_excess(ck[ok], rk[ok], tt[ok])
-                part = np.maximum(rk**3 * om / 3.0 - ex, 0.0)
-                solid += part
-                lab = labels[t_i]
-                if lab >= 0:
-                    tg = nb[units, lab]
-                    good = (tg >= 0) & (ex > 0)
-                    np.add.at(received, tg[good], ex[good])
-        # lenses between sphere vertices (dihedral fraction)
-        for i_, j_ in [(i, j) for i in sph for j in sph if i < j]:
-            a_, b_ = pts[:, i_], pts[:, j_]
-            d = geo._norm(b_ - a_)
-            ov = d < rad[ids[units, i_]] + rad[ids[units, j_]]
-            if not np.any(ov):
-                continue
-            e = (b_ - a_) / np.maximum(d, 1e-300)[:, None]
-            # the two faces at edge (i_, j_): directions of the other region points
-            if len(sph) == 3:
-                kk = 3 - i_ - j_
-                u = pts[:, kk] - a_
-                v = pts[:, 3 + i_] - a_              # towards the wall
-            else:
-                u = pts[:, 2] - a_                   # towards wall W1
-                v = pts[:, 4] - a_                   # towards wall W2
-            u = u - np.einsum("ij,ij->i", u, e)[:, None] * e
-            v = v - np.einsum("ij,ij->i", v, e)[:, None] * e
-            th = np.arctan2(geo._norm(np.cross(u, v)), np.einsum("ij,ij->i", u, v))
-            lv = np.zeros(len(units))
-            lv[ov] = lens_volume(rad[ids[units[ov], i_]], rad[ids[units[ov], j_]], d[ov])
-            solid -= lv * th / (2 * np.pi)
-        W_vol.append((units, vol))
-        W_solid.append((units, solid))
-    for units, vol in W_vol:
-        void[units] = vol
-    for units, solid in W_solid:
-        void[units] -= solid
-    void -= received
-    vinfo["clipped_units"] += int(np.sum(void < 0))
-    vinfo["clipped_volume"] += float(-void[void < 0].sum())
-    void = np.maximum(void, 0.0)
+        G, Kt = T.shape[:2]
+        pieces.append(np.concatenate([np.broadcast_to(o_[:, None, None, :], (G, Kt, 1, 3)), T],
+                                     axis=2).reshape(G * Kt, 4, 3))
+        owner.append(np.repeat(units, Kt))
+    Xp = np.ascontiguousarray(np.concatenate(pieces))
+    owner = np.concatenate(owner)
+    nW = len(Xp) - M
+    vid = np.concatenate([tri.tets, np.full((nW, 4), -1, np.int64)])
+    vsh = np.concatenate([tri.shifts.astype(np.int64), np.zeros((nW, 4, 3), np.int64)])
+    VR = np.concatenate([R, np.zeros((nW, 4))])
+    void, vt_u, corr_u, vinfo = piece_voids(pk, tri.hidden, Xp, vid, vsh, VR, owner, U)
+    void = vol.check_void(void, vt_u, corr_u, vinfo)
     times["volumes"] = time.perf_counter() - t0
     # -------------------------------------------------------------------- throats
     t0 = time.perf_counter()
