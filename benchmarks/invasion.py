@@ -195,6 +195,41 @@ def vg_table(net):
               f"S_r {f.s_r:.4f}  S_max {f.s_max:.4f}  R2 {f.r2:.5f}")
 
 
+def scene_network_side(n_particles: int = 4000, repeat: int = 3) -> None:
+    """Whole network side of one scene (goal <= 0.5 s at 4000 particles): network with pore
+    radii, primary drainage + main imbibition and primary imbibition + main drainage (exact),
+    Van Genuchten fits of all four, on a 4000-sphere packing (porosity 0.38)."""
+    from granpore.invasion import run_processes
+    from granpore.network.build import build_network
+    from granpore.network.testing import random_packing
+    from granpore.vangenuchten import fit_van_genuchten
+
+    pk = random_packing(n_particles, porosity=0.38, seed=7)
+    procs = ["primary_drainage", "main_imbibition", "primary_imbibition", "main_drainage"]
+    stage = {}
+
+    def one():
+        t = time.perf_counter()
+        net = build_network(pk, pore_radius=True)
+        t_net = time.perf_counter()
+        curves = run_processes(net, procs)
+        t_inv = time.perf_counter()
+        fits = [fit_van_genuchten(c) for c in curves.values()]
+        t_fit = time.perf_counter()
+        stage.update(network=t_net - t, invasion=t_inv - t_net, fit=t_fit - t_inv)
+        return net, fits
+
+    runs = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        net, _ = one()
+        runs.append((time.perf_counter() - t, dict(stage)))
+    tot, st = min(runs, key=lambda r: r[0])
+    print(f"\n== network side of one scene, {n_particles} particles ({net.n_pores} units): "
+          f"{tot:.3f} s (goal <= 0.5 s): network + pore radii {st['network']:.3f} s, 4 exact "
+          f"processes {st['invasion']:.3f} s, 4 fits {st['fit']:.3f} s ==")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="only the ~20k-unit network")
@@ -231,6 +266,7 @@ def main(argv=None) -> int:
         bench_network(net, label, args)
     gap_table(nets[0][0])
     vg_table(nets[0][0])
+    scene_network_side(repeat=args.repeat)
     return 0
 
 
