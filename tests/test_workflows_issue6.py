@@ -109,11 +109,18 @@ def test_knee_dem_cheapest_within_noise_then_finer_on_ties():
     assert evr.knee(kr, _rows([2.0, 2.05, 2.1], [0.01] * 3), noise)["value"] == 1
 
 
-def test_knee_n_where_the_bias_falls_below_the_spread():
-    k = evr.Knob("n_particles", "packing.n_particles", [0, 1, 2, 3], 3, "n")
-    rows = _rows([1.0, 2.0, 4.0, 8.0], [0.1, 0.05, 0.03, 0.02], bias=[0.08, 0.03, 0.01, 0.0],
-                 spread=[0.05, 0.02, 0.02, 0.015])
+def test_knee_n_from_where_the_bias_stays_within_tolerance():
+    """The smallest N from which on every N has its bias within the fixed tolerances (1 % in
+    alpha, 5 % in n, 0.01 in S_r and S_max); a small N whose bias happens to be small (or whose
+    spread is large) before a larger N fails is not the knee."""
+    k = evr.Knob("n_particles", "packing.n_particles", [0, 1, 2, 3, 4], 4, "n")
+    rows = _rows([1.0, 2.0, 4.0, 8.0, 16.0], [0.1] * 5,
+                 bias=[0.004, 0.03, 0.008, 0.002, 0.0])
     assert evr.knee(k, rows, {})["value"] == 2
+    assert rows[0]["acceptable"] is True and rows[1]["acceptable"] is False
+    rows = _rows([1.0, 2.0], [0.1] * 2, bias=[0.2, 0.0])
+    assert evr.knee(evr.Knob("n_particles", "packing.n_particles", [0, 1], 1, "n"), rows,
+                    {})["value"] == 1
 
 
 def test_knee_pc_smallest_value_within_its_share_of_the_noise():

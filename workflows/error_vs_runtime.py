@@ -46,11 +46,14 @@ mean of 5 others (the same statistic as a run against a 5-seed reference ensembl
   DEM knobs      the cheapest setting (mean DEM steps, load-independent; within COST_TIE the
                  reference if it is among them, else the finer one) whose every seed converged
                  and whose every mean error is within NOISE_RATIO x the base noise
-  n_particles    the cheapest N whose finite-size bias (its ensemble mean against the largest
-                 N) is below its own realisation spread in N_RULE_METRICS (the curve, alpha,
-                 n): beyond it more seeds reduce the error as well as more spheres do (and run
-                 in parallel). The biases in S_r and S_max are reported: S_max (trapped air)
-                 still drifts at the largest N, a sample-height effect of the column.
+  n_particles    the smallest N from which on (that N and every larger one) the finite-size
+                 bias of the fitted curve (the ensemble mean against the largest N) is within
+                 N_TOLERANCE: |dalpha|/alpha 1 %, |dn|/n 5 %, |dS_r| and |dS_max| 0.01 -- the
+                 accuracy a Van Genuchten user can use. A bias does not average out over
+                 seeds, so it is judged against fixed tolerances, not against the spread at
+                 that N (small N have large spreads that would hide any bias). max|dS| between
+                 two 5-seed mean curves is reported, not judged: on the steep plateaus it is
+                 the realisation noise (0.03 between two reference ensembles).
   pc_steps       the smallest n whose errors are within PC_RATIO x the base noise (the cost
                  does not depend on n within timing noise); the step protocol never matches
                  the exact curve in S_r (no trapping inside a burst), so 'event' is kept.
@@ -93,7 +96,7 @@ REF_FIT_SAMPLES = 10_000
 # no worse than the noise, the fit sampling adding at most 4 % to the noise variance
 PC_RATIO = {"pc_steps (protocol)": 1.0, "pc_steps (fit)": 0.2}
 NOISE_SEEDS = 15           # base-case runs of the noise yardstick
-N_RULE_METRICS = ("dS", "alpha", "n")
+N_TOLERANCE = {"alpha": 0.01, "n": 0.05, "dSr": 0.01, "dSmax": 0.01}   # n_particles rule
 MAX_STEPS = 30_000         # DEM step budget of every run of the study
 NOISE_RATIO = 1.5          # DEM knob acceptable: every mean error <= this x the noise floor
 COST_TIE = 1.10            # within 10 % of the cheapest acceptable cost: take the finer one
@@ -602,15 +605,13 @@ def knee(k: Knob, rows: dict, noise: dict[str, float]) -> dict[str, Any]:
             r.update(acceptable=False, why=why[v])
             continue
         worst = e["procs"]["worst"]
-        if k.kind == "n":          # finite-size bias below the realisation spread at this N
-            spread = r["spread"]["procs"]["worst"]
+        if k.kind == "n":          # finite-size bias within fixed tolerances
             bias = worst["bias"]
-            bad = {m: (bias[m], spread[m][0]) for m in N_RULE_METRICS
-                   if bias[m] > spread[m][0]}
+            bad = {m: (bias[m], tol) for m, tol in N_TOLERANCE.items() if bias[m] > tol}
             ok[v] = not bad
-            why[v] = ("bias below the spread" if not bad else "bias above the spread: "
-                      + ", ".join(f"{METRIC_LABEL[m]} {b:.2g} > {sp:.2g}"
-                                  for m, (b, sp) in bad.items()))
+            why[v] = ("bias within tolerance" if not bad else "bias above tolerance: "
+                      + ", ".join(f"{METRIC_LABEL[m]} {b:.2g} > {t:.2g}"
+                                  for m, (b, t) in bad.items()))
         else:
             factor = NOISE_RATIO if k.kind == "dem" else PC_RATIO[k.name]
             ratios = {}
@@ -627,6 +628,11 @@ def knee(k: Knob, rows: dict, noise: dict[str, float]) -> dict[str, Any]:
         r["acceptable"] = ok[v]
         r["why"] = why[v]
     good = [v for v in k.values if ok[v]]
+    if k.kind == "n":          # from the knee on, every larger N must be acceptable too
+        bad_at = [i for i, v in enumerate(k.values) if not ok[v]]
+        good = list(k.values[bad_at[-1] + 1:]) if bad_at else list(k.values)
+        if good:
+            return {"value": good[0], "why": why[good[0]] + " (and at every larger N)"}
     if not good:
         return {"value": k.reference, "why": "no cheaper setting is acceptable: the reference"}
     if k.kind == "pc":         # cost flat within timing noise: the smallest acceptable value
