@@ -479,7 +479,8 @@ def test_frictionless_monodisperse_jams_at_rcp():
          "material": {"youngs_modulus": e, "poisson_ratio": nu, "friction_deg": 0.0,
                       "psd": {"kind": "monodisperse", "radius": 150e-6}},
          "packing": {"n_particles": 800, "porosity": 0.36, "pressure": pressure,
-                     "porosity_tolerance": 0.03}}
+                     "porosity_tolerance": 0.03, "unbalanced_force": 0.01,
+                     "pressure_tolerance": 0.02}}
     s = from_dict(d)
     p = make_packing(s)
     solid = 1.0 - p.nominal_porosity
