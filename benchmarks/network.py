@@ -5,10 +5,13 @@
     python benchmarks/network.py --dump data/packing.dump   # a real DEM packing as well
 
 For each size, in the same process: the raw Qhull hull of the N lifted points (centred,
-scaled, 'Qbb Qt'), the raw hull of the lifted points plus the periodic images the build uses,
-and the whole build_network (triangulation + geometry + flags), with and without pore radii.
+scaled, scipy ConvexHull with 'Qbb Qt': the baseline of the goal), the raw hull of the lifted
+points plus the periodic images the build uses (the same ConvexHull, and the build's own Qhull
+call: triangulation.QHULL_OPTIONS without ConvexHull's volume/area), and the whole
+build_network (triangulation + geometry + flags), with and without pore radii.
 Times are process CPU seconds (the machine is shared). Peak memory of a whole build is measured
-in a fresh subprocess (resource.getrusage ru_maxrss) on a packing written to a temporary file.
+in a fresh subprocess (VmHWM; ru_maxrss would include the parent's peak) on a packing written
+to a temporary file.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from scipy.spatial import ConvexHull  # noqa: E402
 
 from granpore.network.build import build_network  # noqa: E402
 from granpore.network.testing import random_packing  # noqa: E402
-from granpore.network.triangulation import _images  # noqa: E402
+from granpore.network.triangulation import _hull_facets, _images  # noqa: E402
 
 
 def lifted(pos, rad, lower, upper):
@@ -56,6 +59,8 @@ def bench(p, label):
     ext = lifted(p.wrapped().positions[ids] + sh * p.lengths, p.radii[ids], p.lower, p.upper)
     h, t_ext, _ = cpu(lambda: ConvexHull(ext, qhull_options="Qbb Qt"))
     del h
+    h, t_own, _ = cpu(lambda: _hull_facets(ext))
+    del h
     net2, t_drain, _ = cpu(lambda: build_network(p, pore_radius=False))
     tm = md["timings"]
     print(f"\n== {label}: N = {p.n}, units {md['n_units']}, throats {md['n_throats']}, "
@@ -63,6 +68,7 @@ def bench(p, label):
           f"(skin {md['skin'] / p.radii.mean():.2f} r_mean, retries {md['skin_retries']})")
     print(f"  raw lifted hull, N points          {t_raw:8.2f} s")
     print(f"  raw lifted hull, N + images        {t_ext:8.2f} s")
+    print(f"  build's Qhull call, N + images     {t_own:8.2f} s")
     print(f"  build_network (all geometry)       {t_build:8.2f} s  (wall {w_build:.2f} s)  "
           f"ratio {t_build / t_raw:5.2f} x raw hull, {t_build / t_ext:5.2f} x hull with images")
     print(f"  build_network(pore_radius=False)   {t_drain:8.2f} s  ratio {t_drain / t_raw:5.2f} x")
@@ -70,7 +76,7 @@ def bench(p, label):
     print(f"  porosity network {md['porosity_network']:.6f}  void {md['porosity_void']:.6f}  "
           f"nominal {md['porosity_nominal']:.6f}")
     del net, net2
-    return {"n": p.n, "raw_hull": t_raw, "ext_hull": t_ext, "build": t_build,
+    return {"n": p.n, "raw_hull": t_raw, "ext_hull": t_ext, "own_hull": t_own, "build": t_build,
             "drainage_build": t_drain}
 
 
@@ -82,8 +88,20 @@ def _child(path):
     t0 = time.perf_counter()
     net = build_network(p)
     dt = time.perf_counter() - t0
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2   # KiB -> GiB
-    print(json.dumps({"n": p.n, "units": net.n_pores, "wall_s": dt, "peak_rss_gib": rss}))
+    print(json.dumps({"n": p.n, "units": net.n_pores, "wall_s": dt, "peak_rss_gib": _peak_gib()}))
+
+
+def _peak_gib():
+    """Peak resident memory of this process [GiB]: VmHWM (reset by exec, unlike ru_maxrss,
+    which a child started from a big parent inherits), ru_maxrss where /proc is missing."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024**2           # kB -> GiB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2   # KiB -> GiB
 
 
 def memory_run(n, seed=7):
@@ -121,7 +139,7 @@ def main(argv=None):
           f"{os.environ.get('OMP_NUM_THREADS')}, {os.cpu_count()} cores shared)")
     from granpore.network.testing import lattice_packing
 
-    build_network(lattice_packing("bcc", 2))      # load the compiled kernels (numba cache)
+    build_network(lattice_packing("bcc", 4))      # load the compiled kernels (numba cache)
     rows = []
     for n in sizes:
         t0 = time.perf_counter()

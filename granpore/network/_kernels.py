@@ -552,3 +552,31 @@ def select_kernel(simp, vkey, ids, sh, x, w, L, lo, per):
                     ok = False
         keep[f] = ok
     return perm, crel, rho2, det, keep
+
+
+# ------------------------------------------------------------------------ throats
+_FACE = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], np.int64)
+
+
+@njit(cache=True)
+def face_gather(tets, X, r, A, fA):
+    """Per throat (unit A, face opposite vertex fA): its 3 sphere ids (tets[A, FACE[fA]]),
+    vertex coordinates (T,3,3) [m], radii (T,3) [m] and centroid (T,3) [m] (vertices added in
+    order, then divided by 3: bit for bit the numpy mean)."""
+    T = A.shape[0]
+    tsph = np.empty((T, 3), tets.dtype)
+    tx = np.empty((T, 3, 3))
+    tr = np.empty((T, 3))
+    cen = np.empty((T, 3))
+    for k in range(T):
+        a = A[k]
+        for i in range(3):
+            v = _FACE[fA[k], i]
+            s = tets[a, v]
+            tsph[k, i] = s
+            tr[k, i] = r[s]
+            for c in range(3):
+                tx[k, i, c] = X[a, v, c]
+        for c in range(3):
+            cen[k, c] = ((tx[k, 0, c] + tx[k, 1, c]) + tx[k, 2, c]) / 3.0
+    return tsph, tx, tr, cen

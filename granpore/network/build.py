@@ -32,8 +32,11 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..packing.core import Packing, PackingError
+from ..packing.porosity import void_porosity
 from . import geometry as geo
 from . import volumes as vol
+from ._kernels import face_gather
+from ._pairs import overlap_contacts
 from .core import NetworkError, PoreNetwork
 from .triangulation import Triangulation, regular_triangulation
 
@@ -42,46 +45,58 @@ VOLUME_CHUNK = 500_000      # tetrahedra per call of the volume kernel (memory b
 
 
 # ------------------------------------------------------------------------- volumes
+def _centroid(X: np.ndarray) -> np.ndarray:
+    """Mean of the vertices X (K,V,...) over axis 1, bit for bit X.mean(axis=1) (numpy adds
+    along a non-contiguous axis in order), without its slow strided reduction."""
+    s = X[:, 0] + X[:, 1]
+    for i in range(2, X.shape[1]):
+        s += X[:, i]
+    return s / X.shape[1]
+
+
 def unit_void_volumes(tri: Triangulation, X: np.ndarray, R: np.ndarray,
-                      cache: dict | None = None, check: bool = True
-                      ) -> tuple[np.ndarray, dict]:
+                      cache: dict | None = None, check: bool = True,
+                      centroids: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """Void volume [m^3] of every unit of the triangulation, exact per unit (volumes.py):
     tetrahedron volume minus the balls and pair lenses inside it plus the multiple-overlap
     correction. check=False skips the trust checks (NetworkError) and returns the raw voids
     (possibly negative where the overlaps are too large for the model)."""
     M = len(X)
     void, vt, corr, info = piece_voids(tri.packing, tri.hidden, X, tri.tets,
-                                       tri.shifts.astype(np.int64), R, np.arange(M), M)
+                                       tri.shifts, R, np.arange(M), M,
+                                       centroids)
     if not check:
         return void, info
     return vol.check_void(void, vt, corr, info), info
 
 
 def piece_voids(pk: Packing, hidden: np.ndarray, Xp: np.ndarray, vid: np.ndarray,
-                vsh: np.ndarray, VR: np.ndarray, owner: np.ndarray, U: int):
+                vsh: np.ndarray, VR: np.ndarray, owner: np.ndarray, U: int,
+                centroids: np.ndarray | None = None):
     """Void, volume [m^3] and info of U units made of the tetrahedra Xp (K,4,3) (owner (K,)),
-    VR the radii of the balls at their vertices (vid/vsh sphere ids and shifts, -1 none)."""
+    VR the radii of the balls at their vertices (vid/vsh sphere ids and shifts, -1 none);
+    centroids: Xp.mean(axis=1) where the caller has it."""
     active = np.ones(pk.n, bool)
     active[hidden] = False
-    # spatial order (cells of ~4 mean radii) for memory locality; results scattered back
-    g = Xp.mean(axis=1)
+    # spatial order (cells of ~4 mean radii) for memory locality
+    g = _centroid(Xp) if centroids is None else centroids
     h = 4.0 * float(pk.radii.mean())
     c = np.floor((g - g.min(axis=0)) / h).astype(np.int64) if len(g) else np.zeros((0, 3), int)
     nc = c.max(axis=0) + 1 if len(g) else np.ones(3, int)
     perm = np.argsort((c[:, 0] * nc[1] + c[:, 1]) * nc[2] + c[:, 2], kind="stable")
-    parts = [(np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64),
-              np.zeros(0, np.int64), np.zeros(0))]
-    for a in range(0, len(Xp), VOLUME_CHUNK):     # bounded memory for huge packings
-        sel = perm[a:a + VOLUME_CHUNK]
-        Xs = np.ascontiguousarray(Xp[sel], float)
-        cptr, cpos, crad, _ = vol.candidate_balls(Xs, vid[sel], vsh[sel], pk.positions,
-                                                  pk.radii, pk.lower, pk.lengths, pk.periodic,
-                                                  active)
-        parts.append(vol.solid_kernel(Xs, np.ascontiguousarray(VR[sel], float), cptr, cpos,
-                                      crad, vol.TRIPLE_GRID))
-    inv = np.empty_like(perm)
-    inv[perm] = np.arange(len(perm))
-    vt, solid, nball, nclip, ntrip, corr = (np.concatenate(z)[inv] for z in zip(*parts))
+    K = len(Xp)
+    Xp = np.ascontiguousarray(Xp, float)
+    VR = np.ascontiguousarray(VR, float)
+    vt, solid, corr = np.zeros(K), np.zeros(K), np.zeros(K)
+    nball, nclip, ntrip = (np.zeros(K, np.int64) for _ in range(3))
+    for a in range(0, K, VOLUME_CHUNK):     # bounded memory for huge packings
+        sel = np.ascontiguousarray(perm[a:a + VOLUME_CHUNK])
+        cptr, cpos, crad, _ = vol.candidate_balls(Xp, vid, vsh, pk.positions, pk.radii,
+                                                  pk.lower, pk.lengths, pk.periodic, active,
+                                                  order=sel)
+        # tetrahedra done in the spatial order, results written at their own index
+        vol.solid_kernel_ordered(Xp, VR, sel, cptr, cpos, crad, vol.TRIPLE_GRID, vt, solid,
+                                 nball, nclip, ntrip, corr)
     vt_u = np.bincount(owner, weights=vt, minlength=U)
     void = vt_u - np.bincount(owner, weights=solid, minlength=U)
     corr_u = np.bincount(owner, weights=corr, minlength=U)
@@ -157,9 +172,10 @@ def _fraction_above(X: np.ndarray, z0: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(out, nan=0.5), 0.0, 1.0)
 
 
-def _rows(tri: Triangulation, X: np.ndarray):
+def _rows(tri: Triangulation, X: np.ndarray, zc: np.ndarray | None = None):
     """Rows (copies) of the units: unit index, z placement (box lengths), role
-    (0 interior, 1 bottom reservoir, 2 top reservoir), volume fraction of the unit."""
+    (0 interior, 1 bottom reservoir, 2 top reservoir), volume fraction of the unit.
+    zc: the units' centroid z (X[..., 2].mean(1)) where the caller has it."""
     M = len(X)
     pk = tri.packing
     if not pk.periodic[2]:
@@ -167,9 +183,17 @@ def _rows(tri: Triangulation, X: np.ndarray):
     lo, up = pk.lower[2], pk.upper[2]
     Lz = pk.lengths[2]
     # base placement: centroid inside [lo, up) (the orthocentre may lie outside its unit)
-    kz = -np.floor((X[..., 2].mean(1) - lo) / Lz).astype(np.int64)
-    X = X + (kz * Lz)[:, None, None] * np.array([0.0, 0.0, 1.0])
-    zmin, zmax = X[..., 2].min(1), X[..., 2].max(1)
+    zc = _centroid(X[..., 2]) if zc is None else zc
+    kz = -np.floor((zc - lo) / Lz).astype(np.int64)
+    dz = kz * Lz
+    Z = X[..., 2] + dz[:, None]                  # placed z of the vertices (M,4)
+    zmin, zmax = Z.min(1), Z.max(1)
+
+    def placed(sel):                             # the placed vertices of units sel only
+        Xs = X[sel]
+        Xs[..., 2] = Z[sel]
+        return Xs
+
     clo = (zmin < lo) & (zmax > lo)
     chi = (zmin < up) & (zmax > up)
     if np.any(clo & chi):
@@ -179,10 +203,10 @@ def _rows(tri: Triangulation, X: np.ndarray):
     frac_hi = np.ones(M)
     if np.any(clo):
         s = np.flatnonzero(clo)
-        frac_lo[s] = _fraction_above(X[s], np.full(len(s), lo))
+        frac_lo[s] = _fraction_above(placed(s), np.full(len(s), lo))
     if np.any(chi):
         s = np.flatnonzero(chi)
-        frac_hi[s] = _fraction_above(X[s], np.full(len(s), up))
+        frac_hi[s] = _fraction_above(placed(s), np.full(len(s), up))
     unit = [np.arange(M)]
     m = [kz.copy()]
     role = [np.where(clo, 1, np.where(chi, 2, 0)).astype(np.int8)]
@@ -258,17 +282,16 @@ def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_reg
     r_all = pk.radii
     t0 = time.perf_counter()
     X = tri.vertices()
+    G = _centroid(X)                             # (M,3) centroids, == X.mean(1)
     R = r_all[tri.tets]
     M = len(X)
-    void, vinfo = unit_void_volumes(tri, X, R, cache)
+    void, vinfo = unit_void_volumes(tri, X, R, cache, centroids=G)
     times["volumes"] = time.perf_counter() - t0
     # throats
     t0 = time.perf_counter()
     A, fA, B, tsh = _throats(tri)
-    fv = FACE_VERTS[fA]
-    tsph = tri.tets[A[:, None], fv]              # (T,3) without a (T,4) temporary
-    tx = X[A[:, None], fv]                       # (T,3,3)
-    tr = r_all[tsph]
+    # (T,3) sphere ids, (T,3,3) vertices, (T,3) radii, (T,3) centroids in one compiled pass
+    tsph, tx, tr, tcen0 = face_gather(tri.tets, X, r_all, A, fA)
     rij, tarea, nfb = geo.throat_geometry(tx, tr)
     tinfo = {"fallback": nfb}
     rmsp = None
@@ -281,7 +304,7 @@ def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_reg
     times["pore_radius"] = time.perf_counter() - t0
     # rows (z cut) and flags
     t0 = time.perf_counter()
-    row_unit, row_m, role, frac = _rows(tri, X)
+    row_unit, row_m, role, frac = _rows(tri, X, G[:, 2])
     ez = np.array([0.0, 0.0, pk.lengths[2]])
     tA, tB, tidx = _row_throats(row_unit, row_m, A, B, tsh[:, 2].astype(np.int64), M)
     attached = np.zeros(len(A), bool)
@@ -317,8 +340,8 @@ def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_reg
         touch = np.zeros(pk.n, bool)
         touch[pore_spheres[bottom | top].ravel()] = True
         internal &= ~touch[pore_spheres].any(axis=1)
-    centre = X.mean(1)[row_unit] + row_m[:, None] * ez
-    tcen = tx.mean(1)[tidx] + row_m[tA][:, None] * ez
+    centre = G[row_unit] + row_m[:, None] * ez
+    tcen = tcen0[tidx] + row_m[tA][:, None] * ez
     times["flags"] = time.perf_counter() - t0
     times["total"] = time.perf_counter() - t_all
     times["hull"] = tri.timings.get("hull", 0.0)
@@ -332,7 +355,7 @@ def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_reg
         "hidden_sphere_ids": tri.hidden.tolist() if len(tri.hidden) <= 10000 else None,
         "porosity_network": box_void / pk.volume,
         "porosity_nominal": pk.nominal_porosity,
-        "porosity_void": pk.void_porosity(),
+        "porosity_void": void_porosity(pk, overlap_contacts(pk)),
         "skin": tri.skin,
         "skin_required": tri.info.get("skin_required"),
         "skin_retries": tri.info.get("skin_retries", 0),

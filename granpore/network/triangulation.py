@@ -2,7 +2,7 @@
 
 Method
 * Lift each centre x (weight r^2) to (x, |x|^2 - r^2) in 4-D and keep the lower facets of the
-  convex hull (scipy ConvexHull = Qhull, options 'Qbb Qt', never 'QJ'). Coordinates are
+  convex hull (scipy ConvexHull = Qhull, options `QHULL_OPTIONS`, never 'QJ'). Coordinates are
   centred on the box and scaled by its half size before lifting.
 * Ties (cospherical points in exact lattices) are broken by a symbolic-style perturbation of
   the weights: w_i -> w_i - delta * u_i with u_i in [0, 1) a fixed pseudo-random function of
@@ -34,6 +34,10 @@ from ..packing.core import Packing
 from .core import NetworkError
 
 PERTURBATION = 1e-7
+# 'Qbb' scales the lifted coordinate, 'Qt' triangulates; 'Q5' (no outer planes of facets) and
+# 'Q8' (no bookkeeping of near-inside points) skip work whose output is not used: same facets,
+# ~18 % less hull time at 40k spheres (benchmarks/network.py)
+QHULL_OPTIONS = "Qbb Qt Q5 Q8"
 _PERT_SEED = 20160901
 
 
@@ -106,15 +110,36 @@ def _images(packing: Packing, skin: float):
     return ids, sh
 
 
+def _hull_facets(pts4: np.ndarray):
+    """Simplices, neighbours and plane equations of the triangulated hull facets (Qhull).
+
+    Through scipy's Qhull wrapper directly when it is there: the same Qhull run and output as
+    `ConvexHull(pts4, qhull_options=QHULL_OPTIONS)`, without the hull volume and area that
+    ConvexHull also computes (~10 % of the hull time at 40k spheres); ConvexHull otherwise."""
+    try:
+        from scipy.spatial import _qhull
+
+        qh = _qhull._Qhull(b"i", np.ascontiguousarray(pts4, float), QHULL_OPTIONS.encode(),
+                           required_options=b"Qt")
+    except (ImportError, AttributeError, TypeError):     # private API gone: public one
+        hull = ConvexHull(pts4, qhull_options=QHULL_OPTIONS)
+        return hull.simplices, hull.neighbors, hull.equations
+    try:
+        qh.triangulate()
+        simplices, neighbors, equations = qh.get_simplex_facet_array()[:3]
+    finally:
+        qh.close()
+    return simplices, neighbors, equations
+
+
 def _lower_hull(pts4: np.ndarray):
     """Lower facets of the 4-D hull: simplices (F,4) and neighbours (F,4) (-1: not lower)."""
-    hull = ConvexHull(pts4, qhull_options="Qbb Qt")
-    low = hull.equations[:, 3] < -1e-12
-    simp = hull.simplices[low].astype(np.int64)
+    simplices, neighbors, equations = _hull_facets(pts4)
+    low = equations[:, 3] < -1e-12
+    simp = simplices[low].astype(np.int64)
     idx = np.full(len(low), -1, np.int64)
     idx[low] = np.arange(int(low.sum()))
-    nbr = idx[hull.neighbors[low]]
-    del hull
+    nbr = idx[neighbors[low]]
     return simp, nbr
 
 

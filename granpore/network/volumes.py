@@ -22,8 +22,11 @@ where it lies, and the sum over units is the box volume minus the solid.
   edge of T, inside the two faces not containing the edge (lens · dihedral / 2 pi). The tests
   use the exact maximum of a linear function over the lens.
 * Candidate balls: vertex balls, plus every other ball (periodic image) whose centre is within
-  r_k + (bounding radius of T) of T's centroid (cell list), kept where no face plane has it
-  entirely outside (a conservative test: the formulas are exact for any ball anyway).
+  r_k + (bounding radius of T) of T's centroid (cell list, one run of images per (x, y)
+  column of cells), kept where no face plane has it entirely outside (a conservative test:
+  the formulas are exact for any ball anyway). The face test is applied in the search already
+  (with a 1e-9 relative margin, so the kernel's own test decides): ~0.4 instead of ~7
+  candidates per unit at 40k spheres, and the kernel sees the same balls in the same order.
 * Hidden spheres (empty power cell) are left out: every point of a hidden ball has a lower
   power with respect to another sphere, i.e. lies in another ball, so the union is unchanged.
 * Three or more balls: at a point covered by k balls the pair formula counts
@@ -343,12 +346,24 @@ def solid_kernel(X, VR, cptr, cpos, crad, ngrid):
     n_clip (K,) lenses computed by clipping, n_triple (K,) triples of mutually overlapping
     balls, corr (K,) the multiple-overlap correction added back, see `_multi_overlap`)."""
     K = X.shape[0]
-    vt = np.empty(K)
+    vt = np.zeros(K)
     solid = np.zeros(K)
     nball = np.zeros(K, np.int64)
     nclip = np.zeros(K, np.int64)
     ntrip = np.zeros(K, np.int64)
     corr = np.zeros(K)
+    solid_kernel_ordered(X, VR, np.arange(K), cptr, cpos, crad, ngrid, vt, solid, nball, nclip,
+                         ntrip, corr)
+    return vt, solid, nball, nclip, ntrip, corr
+
+
+@njit(cache=True)
+def solid_kernel_ordered(X, VR, order, cptr, cpos, crad, ngrid, vt, solid, nball, nclip,
+                         ntrip, corr):
+    """`solid_kernel` for the tetrahedra order[k] (k = 0, 1, ...; candidates of the k-th at
+    cptr[k]:cptr[k+1]), written in place at their own index into the zeroed outputs: no
+    gather of X/VR and no scatter of the results for a spatially sorted processing order."""
+    K = order.shape[0]
     maxc = 0
     for m in range(K):
         maxc = max(maxc, cptr[m + 1] - cptr[m])
@@ -368,7 +383,8 @@ def solid_kernel(X, VR, cptr, cpos, crad, ngrid):
     inface = np.zeros(4, np.bool_)
     ov = np.zeros((nb_max, nb_max), np.bool_)
     lbox = np.empty((nb_max, nb_max, 6))
-    for m in range(K):
+    for mm in range(K):
+        m = order[mm]
         g0 = (X[m, 0, 0] + X[m, 1, 0] + X[m, 2, 0] + X[m, 3, 0]) / 4.0
         g1 = (X[m, 0, 1] + X[m, 1, 1] + X[m, 2, 1] + X[m, 3, 1]) / 4.0
         g2 = (X[m, 0, 2] + X[m, 1, 2] + X[m, 2, 2] + X[m, 3, 2]) / 4.0
@@ -385,18 +401,7 @@ def solid_kernel(X, VR, cptr, cpos, crad, ngrid):
         if det <= 1e-13 * ll * np.sqrt(ll):
             continue           # flat (cospherical lattice points): no volume, no solid
         # outward unit normals and plane offsets (n . y <= aoff inside)
-        for f in range(4):
-            i0, i1, i2 = OPP[f, 0], OPP[f, 1], OPP[f, 2]
-            ux, uy, uz = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
-            vx, vy, vz = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
-            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-            nx, ny, nz = nx / nn, ny / nn, nz / nn
-            if (x[f, 0] - x[i0, 0]) * nx + (x[f, 1] - x[i0, 1]) * ny + \
-                    (x[f, 2] - x[i0, 2]) * nz > 0:
-                nx, ny, nz = -nx, -ny, -nz
-            nout[f, 0], nout[f, 1], nout[f, 2] = nx, ny, nz
-            aoff[f] = nx * x[i0, 0] + ny * x[i0, 1] + nz * x[i0, 2]
+        _face_planes(X, m, g0, g1, g2, x, nout, aoff)
         # balls meeting T: vertex balls, then candidates within reach
         nb = 0
         for i in range(4):
@@ -405,7 +410,7 @@ def solid_kernel(X, VR, cptr, cpos, crad, ngrid):
                 br[nb] = VR[m, i]
                 bv[nb] = i
                 nb += 1
-        for j in range(cptr[m], cptr[m + 1]):
+        for j in range(cptr[mm], cptr[mm + 1]):
             px_, py_, pz_ = cpos[j, 0] - g0, cpos[j, 1] - g1, cpos[j, 2] - g2
             far = False
             for f in range(4):
@@ -512,7 +517,7 @@ def solid_kernel(X, VR, cptr, cpos, crad, ngrid):
                         _lens_box(bc, br, i, j, lbox)
                     corr[m] += _multi_overlap(bc, br, nb, b, q, w, lbox, x, nout, aoff, ngrid)
         solid[m] = s + corr[m]
-    return vt, solid, nball, nclip, ntrip, corr
+
 
 
 @njit(cache=True, inline="always")
@@ -678,19 +683,24 @@ def _image_set(pos: np.ndarray, L: np.ndarray, per: np.ndarray, skin: float):
 
 
 def candidate_balls(X: np.ndarray, vid: np.ndarray, vsh: np.ndarray, pos: np.ndarray,
-                    rad: np.ndarray, lower: np.ndarray, L: np.ndarray, per, active):
+                    rad: np.ndarray, lower: np.ndarray, L: np.ndarray, per, active,
+                    order: np.ndarray | None = None):
     """Candidate balls of every tetrahedron X (K,4,3) besides its vertex balls (vid (K,4)
     sphere ids, -1 none; vsh (K,4,3) their integer image shifts): CSR (cptr, centres in the
-    tetrahedron's frame, radii). pos: wrapped centres, active: balls that count (not hidden)."""
+    tetrahedron's frame, radii, sphere ids). pos: wrapped centres, active: balls that count
+    (not hidden). A ball is a candidate when its centre is within r + (bounding radius of T)
+    of T's centroid and no face plane of T has it entirely outside (the test `solid_kernel`
+    applies, here with a margin so that it never drops a ball the kernel keeps). order: the
+    tetrahedra to do, in this order (default all); the CSR follows it."""
     per = np.asarray(per, bool)
-    K = len(X)
-    g = X.mean(axis=1)
-    brad = np.sqrt(((X - g[:, None]) ** 2).sum(-1)).max(axis=1)
+    X = np.ascontiguousarray(X, float)
+    order = np.arange(len(X)) if order is None else np.ascontiguousarray(order, np.int64)
+    K = len(order)
+    # centroid q (in the image frame: centroid into the box on periodic axes, frame shift t)
+    # and bounding radius of each tetrahedron
+    q, brad, t = _tet_bounds(X, order, np.asarray(lower, float), np.asarray(L, float), per)
     rmax = float(rad[active].max()) if np.any(active) else 0.0
     reach = brad + rmax
-    # tetrahedron frame translation: centroid into the box on periodic axes
-    t = np.where(per, np.floor((g - lower) / L), 0.0).astype(np.int64)
-    gw = g - t * L
     skin = float(reach.max()) if K else 0.0
     rel = pos - lower
     ids, shs = _image_set(rel, L, per, skin)
@@ -698,18 +708,18 @@ def candidate_balls(X: np.ndarray, vid: np.ndarray, vsh: np.ndarray, pos: np.nda
     ids, shs = ids[keep], shs[keep]
     ipos = rel[ids] + shs * L
     irad = rad[ids]
-    # cell list of the images (cells of 4 mean radii: fastest of 2, 3, 4, 6 at 40k)
-    h = 4.0 * float(np.mean(irad)) if len(irad) else 1.0
-    q = gw - lower
+    # cell list of the images (cells of CELL_RADII mean radii)
+    h = CELL_RADII * float(np.mean(irad)) if len(irad) else 1.0
     origin = np.minimum(ipos.min(axis=0), q.min(axis=0)) - h if len(ipos) else q.min(0) - h
     top = np.maximum(ipos.max(axis=0), q.max(axis=0)) + h if len(ipos) else q.max(0) + h
     nc = np.maximum(np.ceil((top - origin) / h).astype(np.int64), 1)
     cell = _cell_index(ipos, origin, h, nc)
-    order = np.argsort(cell, kind="stable")
-    start = np.searchsorted(cell[order], np.arange(int(np.prod(nc)) + 1))
-    args = (q, brad, reach, ipos[order], irad[order], ids[order], shs[order], start, origin, h,
-            nc, vid, vsh, t, L.astype(float), np.asarray(lower, float))
-    cap = 16 * K + 16
+    co = np.argsort(cell, kind="stable")
+    start = np.searchsorted(cell[co], np.arange(int(np.prod(nc)) + 1))
+    args = (X, order, q, brad, reach, np.ascontiguousarray(ipos[co]), irad[co], ids[co],
+            shs[co], start, origin, h, nc, vid, vsh, t, L.astype(float),
+            np.asarray(lower, float))
+    cap = 2 * K + 16
     while True:            # one pass into a flat buffer; retry larger if it overflows
         cpos = np.empty((cap, 3))
         crad = np.empty(cap)
@@ -724,58 +734,131 @@ def candidate_balls(X: np.ndarray, vid: np.ndarray, vsh: np.ndarray, pos: np.nda
     return cptr, cpos[:total], crad[:total], cid[:total]
 
 
+CELL_RADII = 4.0       # cell edge of the candidate search in mean radii
+
+
 def _cell_index(p, origin, h, nc):
     c = np.clip(np.floor((p - origin) / h).astype(np.int64), 0, nc - 1)
     return (c[:, 0] * nc[1] + c[:, 1]) * nc[2] + c[:, 2]
 
 
 @njit(cache=True)
-def _candidates(q, brad, reach, ipos, irad, iid, ish, start, origin, h, nc, vid, vsh, t, L,
-                lower, cpos, crad, cid):
+def _tet_bounds(X, order, lower, L, per):
+    """Centroid of each tetrahedron X[order[k]] relative to `lower`, translated into the box
+    on periodic axes (q), its distance to the farthest vertex (brad) and the translation t
+    (box lengths), in the order given."""
+    K = order.shape[0]
+    q = np.empty((K, 3))
+    brad = np.empty(K)
+    t = np.zeros((K, 3), np.int64)
+    for k in range(K):
+        m = order[k]
+        b2 = 0.0
+        for a in range(3):
+            g = (((X[m, 0, a] + X[m, 1, a]) + X[m, 2, a]) + X[m, 3, a]) / 4.0
+            if per[a]:
+                t[k, a] = int(np.floor((g - lower[a]) / L[a]))
+            q[k, a] = (g - t[k, a] * L[a]) - lower[a]
+        for i in range(4):
+            d2 = 0.0
+            for a in range(3):
+                g = (((X[m, 0, a] + X[m, 1, a]) + X[m, 2, a]) + X[m, 3, a]) / 4.0
+                d2 += (X[m, i, a] - g) ** 2
+            b2 = max(b2, d2)
+        brad[k] = np.sqrt(b2)
+    return q, brad, t
+
+
+@njit(cache=True)
+def _face_planes(X, m, g0, g1, g2, x, nout, aoff):
+    """Outward unit normals and offsets (n . y <= aoff inside) of tetrahedron X[m] in
+    coordinates relative to (g0, g1, g2), as `solid_kernel` computes them; False if flat."""
+    for i in range(4):
+        x[i, 0], x[i, 1], x[i, 2] = X[m, i, 0] - g0, X[m, i, 1] - g1, X[m, i, 2] - g2
+    for f in range(4):
+        i0, i1, i2 = OPP[f, 0], OPP[f, 1], OPP[f, 2]
+        ux, uy, uz = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
+        vx, vy, vz = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if not nn > 0:
+            return False
+        nx, ny, nz = nx / nn, ny / nn, nz / nn
+        if (x[f, 0] - x[i0, 0]) * nx + (x[f, 1] - x[i0, 1]) * ny + \
+                (x[f, 2] - x[i0, 2]) * nz > 0:
+            nx, ny, nz = -nx, -ny, -nz
+        nout[f, 0], nout[f, 1], nout[f, 2] = nx, ny, nz
+        aoff[f] = nx * x[i0, 0] + ny * x[i0, 1] + nz * x[i0, 2]
+    return True
+
+
+@njit(cache=True)
+def _candidates(X, order, q, brad, reach, ipos, irad, iid, ish, start, origin, h, nc, vid, vsh,
+                t, L, lower, cpos, crad, cid):
     """Per tetrahedron (centroid q in the image frame): images j with |p_j - q| < brad +
-    r_j, other than its vertex balls, appended to the flat buffers (centre in the
-    tetrahedron's frame, radius, sphere id); counts returned (buffers too small: only the
-    counts are right)."""
+    r_j that no face plane has entirely outside (with a relative margin of 1e-9, so the
+    kernel's own test decides), other than its vertex balls, appended to the flat buffers
+    (centre in the tetrahedron's frame, radius, sphere id) in cell-scan order; counts
+    returned (buffers too small: only the counts are right). The cells of one (x, y) column
+    are consecutive, so each column is one run of images."""
     K = q.shape[0]
     cap = crad.shape[0]
     cnt = np.zeros(K, np.int64)
+    x = np.empty((4, 3))
+    nout = np.empty((4, 3))
+    aoff = np.empty(4)
     n = 0
-    for m in range(K):
-        lo0 = max(int(np.floor((q[m, 0] - reach[m] - origin[0]) / h)), 0)
-        lo1 = max(int(np.floor((q[m, 1] - reach[m] - origin[1]) / h)), 0)
-        lo2 = max(int(np.floor((q[m, 2] - reach[m] - origin[2]) / h)), 0)
-        hi0 = min(int(np.floor((q[m, 0] + reach[m] - origin[0]) / h)), nc[0] - 1)
-        hi1 = min(int(np.floor((q[m, 1] + reach[m] - origin[1]) / h)), nc[1] - 1)
-        hi2 = min(int(np.floor((q[m, 2] + reach[m] - origin[2]) / h)), nc[2] - 1)
+    for mm in range(K):
+        m = order[mm]
+        g0 = (X[m, 0, 0] + X[m, 1, 0] + X[m, 2, 0] + X[m, 3, 0]) / 4.0
+        g1 = (X[m, 0, 1] + X[m, 1, 1] + X[m, 2, 1] + X[m, 3, 1]) / 4.0
+        g2 = (X[m, 0, 2] + X[m, 1, 2] + X[m, 2, 2] + X[m, 3, 2]) / 4.0
+        planes = _face_planes(X, m, g0, g1, g2, x, nout, aoff)
+        q0, q1, q2 = q[mm, 0], q[mm, 1], q[mm, 2]
+        lo0 = max(int(np.floor((q0 - reach[mm] - origin[0]) / h)), 0)
+        lo1 = max(int(np.floor((q1 - reach[mm] - origin[1]) / h)), 0)
+        lo2 = max(int(np.floor((q2 - reach[mm] - origin[2]) / h)), 0)
+        hi0 = min(int(np.floor((q0 + reach[mm] - origin[0]) / h)), nc[0] - 1)
+        hi1 = min(int(np.floor((q1 + reach[mm] - origin[1]) / h)), nc[1] - 1)
+        hi2 = min(int(np.floor((q2 + reach[mm] - origin[2]) / h)), nc[2] - 1)
         k = 0
         for ix in range(lo0, hi0 + 1):
             for iy in range(lo1, hi1 + 1):
-                for iz in range(lo2, hi2 + 1):
-                    c = (ix * nc[1] + iy) * nc[2] + iz
-                    for j in range(start[c], start[c + 1]):
-                        dx = ipos[j, 0] - q[m, 0]
-                        dy = ipos[j, 1] - q[m, 1]
-                        dz = ipos[j, 2] - q[m, 2]
-                        lim = brad[m] + irad[j]
-                        if dx * dx + dy * dy + dz * dz >= lim * lim:
-                            continue
-                        isv = False
-                        for i in range(4):
-                            if vid[m, i] == iid[j] and vsh[m, i, 0] == ish[j, 0] + t[m, 0] \
-                                    and vsh[m, i, 1] == ish[j, 1] + t[m, 1] \
-                                    and vsh[m, i, 2] == ish[j, 2] + t[m, 2]:
-                                isv = True
+                c0 = (ix * nc[1] + iy) * nc[2]
+                for j in range(start[c0 + lo2], start[c0 + hi2 + 1]):
+                    dx = ipos[j, 0] - q0
+                    dy = ipos[j, 1] - q1
+                    dz = ipos[j, 2] - q2
+                    lim = brad[mm] + irad[j]
+                    if dx * dx + dy * dy + dz * dz >= lim * lim:
+                        continue
+                    if planes:
+                        far = False
+                        tol = irad[j] + 1e-9 * lim
+                        for f in range(4):
+                            if nout[f, 0] * dx + nout[f, 1] * dy + nout[f, 2] * dz \
+                                    - aoff[f] >= tol:
+                                far = True
                                 break
-                        if isv:
+                        if far:
                             continue
-                        if n < cap:
-                            for a in range(3):
-                                cpos[n, a] = lower[a] + ipos[j, a] + t[m, a] * L[a]
-                            crad[n] = irad[j]
-                            cid[n] = iid[j]
-                        n += 1
-                        k += 1
-        cnt[m] = k
+                    isv = False
+                    for i in range(4):
+                        if vid[m, i] == iid[j] and vsh[m, i, 0] == ish[j, 0] + t[mm, 0] \
+                                and vsh[m, i, 1] == ish[j, 1] + t[mm, 1] \
+                                and vsh[m, i, 2] == ish[j, 2] + t[mm, 2]:
+                            isv = True
+                            break
+                    if isv:
+                        continue
+                    if n < cap:
+                        for a in range(3):
+                            cpos[n, a] = lower[a] + ipos[j, a] + t[mm, a] * L[a]
+                        crad[n] = irad[j]
+                        cid[n] = iid[j]
+                    n += 1
+                    k += 1
+        cnt[mm] = k
     return cnt
 
 

@@ -29,8 +29,10 @@ import time
 import numpy as np
 
 from ..packing.core import Packing
+from ..packing.porosity import void_porosity
 from . import geometry as geo
 from . import volumes as vol
+from ._pairs import overlap_contacts
 from .build import FACE_VERTS, SATURATION_REGIONS, _throats, piece_voids
 from .core import NetworkError, PoreNetwork
 from .triangulation import regular_triangulation
@@ -286,7 +288,7 @@ def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = Fals
     owner = np.concatenate(owner)
     nW = len(Xp) - M
     vid = np.concatenate([tri.tets, np.full((nW, 4), -1, np.int64)])
-    vsh = np.concatenate([tri.shifts.astype(np.int64), np.zeros((nW, 4, 3), np.int64)])
+    vsh = np.concatenate([tri.shifts, np.zeros((nW, 4, 3), np.int8)])      # int8, as tri
     VR = np.concatenate([R, np.zeros((nW, 4))])
     void, vt_u, corr_u, vinfo = piece_voids(pk, tri.hidden, Xp, vid, vsh, VR, owner, U)
     void = vol.check_void(void, vt_u, corr_u, vinfo)
@@ -398,7 +400,8 @@ def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = Fals
         "n_throats": int(len(A)), "hidden_spheres": int(len(tri.hidden)),
         "hidden_sphere_ids": tri.hidden.tolist() if len(tri.hidden) <= 10000 else None,
         "porosity_network": float(void.sum()) / pk.volume,
-        "porosity_nominal": pk.nominal_porosity, "porosity_void": pk.void_porosity(),
+        "porosity_nominal": pk.nominal_porosity,
+        "porosity_void": void_porosity(pk, overlap_contacts(pk)),
         "skin": tri.skin, "skin_required": tri.info.get("skin_required"),
         "skin_retries": tri.info.get("skin_retries", 0), "hull_points": tri.info.get(
             "hull_points"),

@@ -51,13 +51,20 @@ def contacts(packing: Packing, tolerance: float = 0.0) -> Contacts:
     x, box, _ = _tree_coords(packing, 4 * rmax)
     tree = cKDTree(x, boxsize=box)
     pairs = tree.query_pairs(2.0 * rmax, output_type="ndarray")
+    return contacts_from_pairs(packing.periodic, x, box, r, pairs, tolerance)
+
+
+def contacts_from_pairs(periodic, x: np.ndarray, box: np.ndarray, r: np.ndarray,
+                        pairs: np.ndarray, tolerance: float = 0.0) -> Contacts:
+    """Contacts among candidate pairs (K, 2) of wrapped coordinates x in a box (minimum image
+    on the periodic axes): the overlapping ones, sorted by (i, j)."""
     if pairs.size == 0:
         e = np.empty(0)
         return Contacts(np.empty(0, int), np.empty(0, int), e, e)
     i, j = pairs[:, 0], pairs[:, 1]
     d = x[i] - x[j]
     for a in range(3):
-        if packing.periodic[a]:
+        if periodic[a]:
             d[:, a] -= box[a] * np.round(d[:, a] / box[a])
     dist = np.sqrt(np.einsum("ij,ij->i", d, d))
     rsum = r[i] + r[j]
