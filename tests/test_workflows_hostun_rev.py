@@ -1,8 +1,8 @@
-"""Hostun validation and REV workflows: helpers (fast) and both scripts in --quick mode (slow).
+"""Hostun validation and REV workflows: helpers and both scripts in --quick mode (as CI runs them).
 
 Fast: the Yade step-loop emulator of hostun_validation (an independent scipy BFS per Pc level)
 against granpore's step protocol on synthetic networks, its no-trapping limit against a
-connected-components count, table and formatting helpers. Slow: the two scripts end to end
+connected-components count, table and formatting helpers. Then the two scripts end to end
 (LAMMPS packings included) with a shared stage cache; outputs exist and are sane.
 """
 
@@ -156,7 +156,6 @@ def quick_runs(tmp_path_factory):
     return base
 
 
-@pytest.mark.slow
 def test_hostun_quick_outputs(quick_runs):
     out = quick_runs / "hostun"
     for f in ("table1.csv", "table1.md", "table1_steps.csv", "fits.csv", "packings.csv",
@@ -189,7 +188,6 @@ def test_hostun_quick_outputs(quick_runs):
     assert "Lins & Schanz" in (out / "report.md").read_text()
 
 
-@pytest.mark.slow
 def test_rev_quick_outputs(quick_runs):
     out = quick_runs / "rev"
     for f in ("rev_table.csv", "rev_table.md", "rev_fits.csv", "rev_packings.csv",

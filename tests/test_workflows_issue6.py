@@ -153,7 +153,6 @@ def evr_quick(tmp_path_factory):
     return res, out / "res"
 
 
-@pytest.mark.slow
 def test_error_vs_runtime_quick_outputs(evr_quick):
     import pandas as pd
 
@@ -174,7 +173,6 @@ def test_error_vs_runtime_quick_outputs(evr_quick):
     assert all(base["cost"][f"cpu_{s}"] > 0 for s in ("packing", "network", "invasion", "fit"))
 
 
-@pytest.mark.slow
 def test_error_vs_runtime_quick_converges_with_pc_steps(evr_quick):
     """Finer Pc grids converge to the exact event curve / to the densely sampled fit."""
     res, _ = evr_quick
