@@ -52,8 +52,10 @@ def _disc_tri(px, py, a, h, with_omega):
             area += phi * a2 / 2.0
             om += phi * (1.0 - ca)
         else:
-            Sx, Sy = Px + t1 * dx, Py + t1 * dy
-            Ex, Ey = Px + t2 * dx, Py + t2 * dy
+            # clipped ends are the vertices themselves (exactly: a vertex at the disc centre,
+            # as where a lens cap meets its axis, must give zero angles, not atan2 of noise)
+            Sx, Sy = (Px, Py) if t1 == 0.0 else (Px + t1 * dx, Py + t1 * dy)
+            Ex, Ey = (Qx, Qy) if t2 == 1.0 else (Px + t2 * dx, Py + t2 * dy)
             phi1 = np.arctan2(Px * Sy - Py * Sx, Px * Sx + Py * Sy)
             phi2 = np.arctan2(Ex * Qy - Ey * Qx, Ex * Qx + Ey * Qy)
             cr = Sx * Ey - Sy * Ex

@@ -52,80 +52,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._kernels import OPP, PI, _disc_tri, _lens, _sa  # the shared scalar pieces
 from .core import NetworkError
 
-PI = np.pi
 TRIPLE_LIMIT = 0.05          # multiple-overlap correction / void volume above which we refuse
 TRIPLE_GRID = 16             # midpoint quadrature points per axis for a triple volume
 NEG_TOL = 1e-9               # relative (to the unit's volume) rounding tolerance on the void
 QUAD_REL = 0.5               # a unit's void may go below 0 by this share of its correction
 
-OPP = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
 ZERO3 = np.zeros(3)
 
 
 # ------------------------------------------------------------------ scalar pieces
-@njit(cache=True, inline="always")
-def _sa(ax, ay, az, bx, by, bz, cx, cy, cz):
-    """Signed Van Oosterom-Strackee solid angle of (a, b, c) seen from the origin."""
-    la = np.sqrt(ax * ax + ay * ay + az * az)
-    lb = np.sqrt(bx * bx + by * by + bz * bz)
-    lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-    num = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
-    den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (ax * cx + ay * cy + az * cz) * lb
-           + (bx * cx + by * cy + bz * cz) * la)
-    return 2.0 * np.arctan2(num, den)
-
-
-@njit(cache=True)
-def _disc_tri(px, py, a, h):
-    """Area of (triangle ∩ disc of radius a centred at the origin) and its solid angle seen
-    from height h on the disc axis (fan from the disc centre; either orientation)."""
-    rr = np.sqrt(a * a + h * h)
-    ca = h / rr if rr > 0 else 1.0
-    a2 = a * a
-    area = 0.0
-    om = 0.0
-    for i in range(3):
-        Px, Py = px[i], py[i]
-        Qx, Qy = px[(i + 1) % 3], py[(i + 1) % 3]
-        dx, dy = Qx - Px, Qy - Py
-        A = dx * dx + dy * dy
-        B = Px * dx + Py * dy
-        C = Px * Px + Py * Py - a2
-        disc = B * B - A * C
-        hit = False
-        t1 = 0.0
-        t2 = 0.0
-        if disc > 0 and A > 0:
-            sq = np.sqrt(disc)
-            t1 = min(max((-B - sq) / A, 0.0), 1.0)
-            t2 = min(max((-B + sq) / A, 0.0), 1.0)
-            hit = t2 > t1
-        if not hit:
-            phi = np.arctan2(Px * Qy - Py * Qx, Px * Qx + Py * Qy)
-            area += phi * a2 / 2.0
-            om += phi * (1.0 - ca)
-        else:
-            # clipped ends are the vertices themselves (exactly: a vertex at the disc centre,
-            # as where a lens cap meets its axis, must give zero angles, not atan2 of noise)
-            Sx, Sy = (Px, Py) if t1 == 0.0 else (Px + t1 * dx, Py + t1 * dy)
-            Ex, Ey = (Qx, Qy) if t2 == 1.0 else (Px + t2 * dx, Py + t2 * dy)
-            phi1 = np.arctan2(Px * Sy - Py * Sx, Px * Sx + Py * Sy)
-            phi2 = np.arctan2(Ex * Qy - Ey * Qx, Ex * Qx + Ey * Qy)
-            cr = Sx * Ey - Sy * Ex
-            area += (phi1 + phi2) * a2 / 2.0 + cr / 2.0
-            om += (phi1 + phi2) * (1.0 - ca)
-            if h > 0:
-                lu = np.sqrt(Sx * Sx + Sy * Sy + h * h)
-                lv = np.sqrt(Ex * Ex + Ey * Ey + h * h)
-                num = h * cr
-                den = lu * lv * h + h * h * lv + h * h * lu + (Sx * Ex + Sy * Ey + h * h) * h
-                om += 2.0 * np.arctan2(num, den)
-    sgn = -1.0 if area < 0 else 1.0
-    return abs(area), max(om * sgn, 0.0)
-
-
 @njit(cache=True)
 def _excess(c, r, t, h, nx, ny, nz, px, py):
     """Part of ball (c, r) inside the cone from c over triangle t (3,3) but beyond its plane
@@ -143,7 +81,7 @@ def _excess(c, r, t, h, nx, ny, nz, px, py):
         px[i] = dx * e1x + dy * e1y + dz * e1z
         py[i] = dx * e2x + dy * e2y + dz * e2z
     aa = np.sqrt(max(r * r - h * h, 0.0))
-    area, om = _disc_tri(px, py, aa, h)
+    area, om = _disc_tri(px, py, aa, h, True)
     return max((r * r * r * om - h * area) / 3.0, 0.0)
 
 
@@ -321,18 +259,6 @@ def _lens_max(ck, rk, cl, rl, n):
     ne = n[0] * ex + n[1] * ey + n[2] * ez
     perp = np.sqrt(max(1.0 - ne * ne, 0.0))
     return mx * n[0] + my * n[1] + mz * n[2] + a * perp
-
-
-@njit(cache=True, inline="always")
-def _lens(r1, r2, d):
-    if d >= r1 + r2:
-        return 0.0
-    if d <= abs(r1 - r2):
-        m = min(r1, r2)
-        return 4.0 / 3.0 * PI * m * m * m
-    rs = r1 + r2
-    rd = r1 - r2
-    return PI * (rs - d) ** 2 * (d * d + 2 * d * rs - 3 * rd * rd) / (12 * d)
 
 
 # ----------------------------------------------------------------------- kernel
