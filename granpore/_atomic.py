@@ -52,5 +52,32 @@ def _default(o: Any):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def jsonable(o: Any) -> Any:
+    """Plain JSON data: dict keys to str, tuples to lists, numpy scalars and arrays to Python,
+    dataclasses to dicts, paths to str, NaN and inf to None (JSON has no NaN)."""
+    import dataclasses
+    import math
+
+    import numpy as np
+
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return jsonable(o.tolist())
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return jsonable(dataclasses.asdict(o))
+    if isinstance(o, np.generic):
+        o = o.item()
+    if isinstance(o, Path):
+        return str(o)
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
 def write_json(path: str | os.PathLike, data: Any) -> None:
-    write_text(path, json.dumps(data, indent=2, default=_default, allow_nan=False) + "\n")
+    """JSON of `data` (through `jsonable`), written atomically."""
+    write_text(path, json.dumps(jsonable(data), indent=2, default=_default, allow_nan=False)
+               + "\n")

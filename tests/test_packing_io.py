@@ -143,3 +143,24 @@ def test_written_files_get_umask_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
+
+
+def test_write_json_plain_data_and_no_nan(tmp_path):
+    """numpy scalars/arrays, tuples, dataclasses and paths become plain JSON; NaN and inf,
+    which JSON cannot hold, become null (json.loads would otherwise fail on a strict reader)."""
+    import dataclasses
+    import json
+
+    from granpore._atomic import write_json
+
+    @dataclasses.dataclass
+    class K:
+        name: str
+        values: tuple
+
+    data = {1: np.float64(0.5), "a": np.arange(3), "t": (np.int64(2), float("nan")),
+            "k": K("x", (1.0, float("inf"))), "p": tmp_path}
+    write_json(tmp_path / "m.json", data)
+    back = json.loads((tmp_path / "m.json").read_text())
+    assert back == {"1": 0.5, "a": [0, 1, 2], "t": [2, None],
+                    "k": {"name": "x", "values": [1.0, None]}, "p": str(tmp_path)}

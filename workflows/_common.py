@@ -158,24 +158,8 @@ def run_info() -> dict[str, Any]:
 def write_metadata(path: str | os.PathLike, meta: dict[str, Any]) -> Path:
     """JSON (atomic) of a run's metadata; numpy scalars and arrays become plain JSON."""
     path = Path(path)
-    write_json(path, _plain(meta))
+    write_json(path, meta)
     return path
-
-
-def _plain(o):
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_plain(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, Path):
-        return str(o)
-    return o
 
 
 # ----------------------------------------------------------------------- curves

@@ -869,21 +869,6 @@ def figure(res: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def _json_clean(o):
-    if isinstance(o, dict):
-        return {str(k): _json_clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_json_clean(v) for v in o]
-    if isinstance(o, Knob):
-        return {"name": o.name, "key": o.key, "values": o.values, "reference": o.reference,
-                "kind": o.kind}
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def write_outputs(res: dict, args) -> dict[str, Path]:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -911,7 +896,7 @@ def write_outputs(res: dict, args) -> dict[str, Path]:
                                                             "messages": r["messages"]}
                                                    for v, r in kd["rows"].items()}}
                   for n, kd in res["knobs"].items()}}
-    write_json(paths["json"], _json_clean(meta))
+    write_json(paths["json"], meta)
     return paths
 
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import os
 import platform
@@ -468,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
                  "total_wall_s": time.perf_counter() - t0, "python": platform.python_version(),
                  "cpus": os.cpu_count(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
                  "quick": a.quick})
-    write_json(out / "run_metadata.json", json.loads(json.dumps(info, default=float)))
+    write_json(out / "run_metadata.json", info)
     print(f"wrote {out}")
     return 0
 

@@ -580,18 +580,6 @@ def cost_figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def _json_clean(o):
-    if isinstance(o, dict):
-        return {str(k): _json_clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_json_clean(v) for v in o]
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def write_outputs(rows: list[dict], out: Path, n_base: int, n_e: int, quick: bool,
                   wall: float) -> dict[str, Path]:
     import pandas as pd
@@ -621,7 +609,7 @@ def write_outputs(rows: list[dict], out: Path, n_base: int, n_e: int, quick: boo
             "python": platform.python_version(), "cpu_count": os.cpu_count(),
             "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "mc_samples": MC_SAMPLES,
             "cases": rows}
-    write_json(paths["json"], _json_clean(meta))
+    write_json(paths["json"], meta)
     return paths
 
 

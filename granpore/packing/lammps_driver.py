@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .._atomic import jsonable
 from . import dem_protocol as _proto
 from .core import Packing
 from .dem_cloud import CloudError, cube_side, random_cloud
@@ -595,25 +596,13 @@ def _report(scene, st: DEMSettings, packing: Packing, rep: dict, wall: float,
         "converged": bool(rep.get("converged")),
         "stages": rep.get("stages", []),
     }
-    return _jsonable(meta)
+    return jsonable(meta)
 
 
 def I_effective(st: DEMSettings) -> float:  # noqa: N802 (physics symbol)
     """Inertial number of the settling controller in the simulated (scaled) dynamics."""
     d = 2.0 * float(st.radii.mean())
     return st.rate_settle * d * math.sqrt(st.density / st.pressure)
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 # ------------------------------------------------------------------------ MPI
@@ -624,7 +613,7 @@ def _run_mpi(st, datafile, wd, logfile, progress, nprocs):
             "logfile": logfile}
     np.save(wd / "radii.npy", st.radii)
     spec_path = wd / "dem_spec.json"
-    spec_path.write_text(json.dumps(_jsonable(spec)))
+    spec_path.write_text(json.dumps(jsonable(spec)))
     result = wd / "dem_result.json"
     result.unlink(missing_ok=True)
     cmd = [mpiexec_path(), "-np", str(nprocs), sys.executable, "-m",
@@ -667,7 +656,7 @@ def _worker(spec_path: str) -> int:
 
     def progress(d):
         if rank == 0:
-            print("GRANPORE_PROGRESS " + json.dumps(_jsonable(d)), flush=True)
+            print("GRANPORE_PROGRESS " + json.dumps(jsonable(d)), flush=True)
 
     out: dict[str, Any]
     try:
@@ -684,7 +673,7 @@ def _worker(spec_path: str) -> int:
         if rank == 0:
             np.savez(wd / "dem_result.npz", positions=packing.positions, radii=packing.radii,
                      lower=packing.lower, upper=packing.upper)
-        out = {"report": _jsonable(rep)}
+        out = {"report": jsonable(rep)}
     except DEMError as exc:
         out = {"error": type(exc).__name__, "message": str(exc)}
     finally:
