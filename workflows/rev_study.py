@@ -78,50 +78,41 @@ def crossing(curves, target_fn) -> float:
     return float(lv[k[0]]) if k.size else float("nan")
 
 
+# the saturation whose crossing defines each process's fixed Pc (from the mean curve m)
+TARGETS = {"primary_drainage": lambda m: 0.5,
+           "main_imbibition": lambda m: 0.5 * (m.min() + m.max())}
+SHORT = {"primary_drainage": "dr", "main_imbibition": "imb"}
+
+
 def reference_pcs(results, boundary, preset, n_ref) -> dict:
-    """The two fixed Pc of the spread/bias measure, from the largest N."""
-    dr = [c["primary_drainage"] for c in results[(boundary, n_ref, preset)]]
-    im = [c["main_imbibition"] for c in results[(boundary, n_ref, preset)]]
-    return {"pc_dr": crossing(dr, lambda m: 0.5),
-            "pc_imb": crossing(im, lambda m: 0.5 * (m.min() + m.max()))}
+    """The fixed Pc of the spread/bias measure per process, from the largest N."""
+    return {proc: crossing([c[proc] for c in results[(boundary, n_ref, preset)]], fn)
+            for proc, fn in TARGETS.items()}
 
 
-def rev_table(results, fits, pks, boundaries, sizes) -> pd.DataFrame:
+def rev_table(results, fits, pks, conv: pd.DataFrame) -> pd.DataFrame:
+    """Per (boundary, N, preset): fits (mean ± sd), S at the fixed Pc with its bias (from
+    `convergence_frame`), each realisation's own crossing Pc, DEM time."""
     rows = []
-    for bnd in boundaries:
-        have = [n for n in sizes if (bnd, n, PRESETS[0]) in results]
-        if not have:
-            continue
-        n_ref = max(have)
-        for preset in PRESETS:
-            ref = reference_pcs(results, bnd, preset, n_ref)
-            s_ref = {}
-            for key, proc in (("pc_dr", "primary_drainage"), ("pc_imb", "main_imbibition")):
-                cs = [c[proc] for c in results[(bnd, n_ref, preset)]]
-                s_ref[key] = mean_curve(cs, [ref[key]])[1][0]
-            for n in have:
-                f = fits[(fits.boundary == bnd) & (fits.n == n) & (fits.preset == preset)]
-                pk = pks[(pks.boundary == bnd) & (pks.n == n)]
-                row = {"boundary": bnd, "N": n, "preset": preset, "realisations": len(f),
-                       "porosity": round(float(pk.porosity_nominal.mean()), 4),
-                       "box/d_max": round(float(pk.box_over_dmax.mean()), 2),
-                       "internal units": int(pk.internal_units.mean())}
-                for q in ("alpha_dr", "n_dr", "alpha_imb", "n_imb", "s_r", "s_max"):
-                    row[q] = fmt_pm(*mean_sd(f[q].dropna()))
-                for key, proc, short in (("pc_dr", "primary_drainage", "dr"),
-                                         ("pc_imb", "main_imbibition", "imb")):
-                    cs = [c[proc] for c in results[(bnd, n, preset)]]
-                    _, m, sd = mean_curve(cs, [ref[key]])
-                    row[f"Pc_{short} [Pa]"] = round(ref[key])
-                    row[f"S_{short} at Pc_{short}"] = fmt_pm(float(m[0]), float(sd[0]))
-                    row[f"bias_{short}"] = round(float(m[0] - s_ref[key]), 4)
-                for proc, short, fn in (("primary_drainage", "dr", lambda m: 0.5),
-                                        ("main_imbibition", "imb",
-                                         lambda m: 0.5 * (m.min() + m.max()))):
-                    pcs = [crossing([c[proc]], fn) for c in results[(bnd, n, preset)]]
-                    row[f"Pc50_{short} [Pa]"] = fmt_pm(*mean_sd(pcs))
-                row["DEM s (mean)"] = round(float(pk.dem_wall_s.mean()), 1)
-                rows.append(row)
+    for (bnd, n, preset), g in conv.groupby(["boundary", "N", "preset"], sort=False):
+        f = fits[(fits.boundary == bnd) & (fits.n == n) & (fits.preset == preset)]
+        pk = pks[(pks.boundary == bnd) & (pks.n == n)]
+        row = {"boundary": bnd, "N": n, "preset": preset, "realisations": len(f),
+               "porosity": round(float(pk.porosity_nominal.mean()), 4),
+               "box/d_max": round(float(pk.box_over_dmax.mean()), 2),
+               "internal units": int(pk.internal_units.mean())}
+        for q in ("alpha_dr", "n_dr", "alpha_imb", "n_imb", "s_r", "s_max"):
+            row[q] = fmt_pm(*mean_sd(f[q].dropna()))
+        for proc, short in SHORT.items():
+            c = g[g.process == proc].iloc[0]
+            row[f"Pc_{short} [Pa]"] = round(c.pc)
+            row[f"S_{short} at Pc_{short}"] = fmt_pm(float(c.s_mean), float(c.s_sd))
+            row[f"bias_{short}"] = round(float(c.bias), 4)
+        for proc, short in SHORT.items():
+            pcs = [crossing([c[proc]], TARGETS[proc]) for c in results[(bnd, n, preset)]]
+            row[f"Pc50_{short} [Pa]"] = fmt_pm(*mean_sd(pcs))
+        row["DEM s (mean)"] = round(float(pk.dem_wall_s.mean()), 1)
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -135,14 +126,14 @@ def convergence_frame(results, boundaries, sizes) -> pd.DataFrame:
         n_ref = max(have)
         for preset in PRESETS:
             ref = reference_pcs(results, bnd, preset, n_ref)
-            for key, proc in (("pc_dr", "primary_drainage"), ("pc_imb", "main_imbibition")):
+            for proc, pc in ref.items():
                 s_ref = mean_curve([c[proc] for c in results[(bnd, n_ref, preset)]],
-                                   [ref[key]])[1][0]
+                                   [pc])[1][0]
                 for n in have:
                     cs = [c[proc] for c in results[(bnd, n, preset)]]
-                    _, m, sd = mean_curve(cs, [ref[key]])
+                    _, m, sd = mean_curve(cs, [pc])
                     rows.append({"boundary": bnd, "preset": preset, "process": proc, "N": n,
-                                 "pc": ref[key], "s_mean": float(m[0]), "s_sd": float(sd[0]),
+                                 "pc": pc, "s_mean": float(m[0]), "s_sd": float(sd[0]),
                                  "realisations": len(cs), "bias": float(m[0] - s_ref),
                                  "n_ref": n_ref})
     return pd.DataFrame(rows)
@@ -326,13 +317,13 @@ def main(argv=None) -> int:
     write_csv(fits, out / "rev_fits.csv")
     write_csv(pks, out / "rev_packings.csv")
     with timer("report"):
-        tab = rev_table(results, fits, pks, boundaries, sizes)
+        conv = convergence_frame(results, boundaries, sizes)
+        tab = rev_table(results, fits, pks, conv)
         t_md = write_table(tab, out, "rev_table", "REV: fits, S at fixed Pc (mean ± sd over "
                            "realisations) and bias against the largest N; Pc_dr, Pc_imb: where "
                            "the largest-N mean curves cross S = 0.5 (drainage) and "
                            "mid-range (imbibition); Pc50: each realisation's own crossing "
                            "of those saturations")[2]
-        conv = convergence_frame(results, boundaries, sizes)
         write_csv(conv, out / "rev_convergence.csv")
         write_csv(mean_curves_frame(
             {(b, n, pr, proc): [c[proc] for c in cs]
