@@ -751,55 +751,48 @@ def plot_fig6(df, cf, path: Path) -> None:
     _save(fig, path)
 
 
-def plot_fig7(df, cf, path: Path) -> None:
+def _plot_vs_phi(df, cf, series, ylabel: str, title: str, path: Path, extra=None,
+                 ylim=None) -> None:
+    """Per quantity: our scenes' points, our polynomial closed form, the paper's law.
+    series: (key, colour, label, paper equation number); extra: (cf key, label) drawn dash-dot
+    in the last colour."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     pp = np.linspace(0.08, 0.45, 60)
-    for key, colr, lab in (("n_imb", "#2471a3", "imbibition"), ("n_dr", "#e67e22",
-                                                                 "drainage")):
-        ax.plot(df.phi, df[key], "o", color=colr, ms=4, alpha=0.7,
-                label=f"ours, {lab}")
+    for key, colr, lab, eq in series:
+        ax.plot(df.phi, df[key], "o", color=colr, ms=4, alpha=0.7, label=f"ours, {lab}")
         ours = _cf_row(cf, key)
-        if ours is not None:
-            ax.plot(pp, np.polyval(ours.ours_coef, pp), "-", color=colr,
-                    label=f"our fit (R² {ours.ours_r2:.2f})")
-        ax.plot(pp, PAPER[key][2](pp, None), ":", color=colr, lw=2,
-                label=f"paper Eq. {13 if key == 'n_imb' else 14}")
-    ax.set_xlabel("porosity φ (nominal, reached)")
-    ax.set_ylabel("Van Genuchten n")
-    ax.set_title("n vs φ (cf. paper Fig. 7)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    _save(fig, path)
-
-
-def plot_fig8(df, cf, path: Path) -> None:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    pp = np.linspace(0.08, 0.45, 60)
-    for key, colr, lab, eq in (("s_max", "#2471a3", "S_max (primary imbibition)", 16),
-                               ("s_r", "#e67e22", "S_r^w (main drainage)", 17)):
-        ax.plot(df.phi, df[key], "o", color=colr, ms=4, alpha=0.7,
-                label=f"ours, {lab}")
-        ours = _cf_row(cf, key)
-        if ours is not None:
+        if ours is not None:     # S_r^w (Eq. 17) has no intercept
             c = list(ours.ours_coef) + ([0.0] if key == "s_r" else [])
             ax.plot(pp, np.polyval(c, pp), "-", color=colr,
                     label=f"our fit (R² {ours.ours_r2:.2f})")
         ax.plot(pp, PAPER[key][2](pp, None), ":", color=colr, lw=2, label=f"paper Eq. {eq}")
-    extra = _cf_row(cf, "s_r_with_intercept")
-    if extra is not None:
-        ax.plot(pp, np.polyval(extra.ours_coef, pp), "-.", color="#e67e22", lw=1,
-                label=f"our fit with intercept (R² {extra.ours_r2:.2f})")
-    ax.set_ylim(0, 1.02)
+    row = _cf_row(cf, extra[0]) if extra else None
+    if row is not None:
+        ax.plot(pp, np.polyval(row.ours_coef, pp), "-.", color=series[-1][1], lw=1,
+                label=f"{extra[1]} (R² {row.ours_r2:.2f})")
+    if ylim:
+        ax.set_ylim(*ylim)
     ax.set_xlabel("porosity φ (nominal, reached)")
-    ax.set_ylabel("saturation")
-    ax.set_title("S_max and S_r^w vs φ (cf. paper Fig. 8)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path)
+
+
+def plot_fig7(df, cf, path: Path) -> None:
+    _plot_vs_phi(df, cf, (("n_imb", "#2471a3", "imbibition", 13),
+                          ("n_dr", "#e67e22", "drainage", 14)),
+                 "Van Genuchten n", "n vs φ (cf. paper Fig. 7)", path)
+
+
+def plot_fig8(df, cf, path: Path) -> None:
+    _plot_vs_phi(df, cf, (("s_max", "#2471a3", "S_max (primary imbibition)", 16),
+                          ("s_r", "#e67e22", "S_r^w (main drainage)", 17)),
+                 "saturation", "S_max and S_r^w vs φ (cf. paper Fig. 8)", path,
+                 extra=("s_r_with_intercept", "our fit with intercept"), ylim=(0, 1.02))
 
 
 def plot_fig9(pts, masters, path: Path, variant: str) -> None:
