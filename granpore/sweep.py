@@ -306,7 +306,21 @@ def scale_network(net, s: float):
 # ----------------------------------------------------------------------------- driver
 def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, progress: bool = True) -> Catalog:
-    """Run every scene of a sweep not yet done; returns the catalog."""
+    """Run every scene of a sweep not yet done; returns the catalog.
+
+    Parameters
+    ----------
+    sweep : path or Sweep
+        The sweep file (TOML) or a loaded :class:`Sweep`.
+    out : path
+        Output folder: ``catalog.sqlite``, ``scenes/<name>/`` and the shared stage ``cache/``.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``); default a local cluster.
+    workers : int, optional
+        Local worker processes (default one per core); ignored with `scheduler`.
+    progress : bool
+        Show a progress bar.
+    """
     sw = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
     if workers is not None and workers < 1:
         raise SweepError(f"workers: {workers!r}, allowed: an integer >= 1 (None: one per core)")
@@ -314,18 +328,7 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
     (out / "scenes").mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     cat = Catalog(out / "catalog.sqlite")
-    status = cat.status()
-    cache_dir = str(out / "cache")
-
-    def done(s: Scene) -> bool:
-        return status.get(s.hash()) == "done" and (_scene_dir(out, s) / "DONE").is_file()
-
-    todo = [i for i, s in enumerate(sw.scenes)
-            if not done(s) and (sw.retry_failed or status.get(s.hash()) != "failed")]
-    for i, s in enumerate(sw.scenes):
-        if s.hash() not in status or i in todo:
-            cat.upsert(hash=s.hash(), name=s.name, params=sw.params[i], status="pending",
-                       error=None)
+    todo = _pending_scenes(sw, cat, out)
     n_skip = len(sw.scenes) - len(todo)
     log.info("sweep %s: %d scenes, %d to run, %d done or failed before", sw.name,
              len(sw.scenes), len(todo), n_skip)
@@ -335,76 +338,15 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
 
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["OMP_WAIT_POLICY"] = "passive"
-    from dask.distributed import Client, LocalCluster, as_completed
-
     if logging.getLogger("distributed").getEffectiveLevel() < logging.WARNING:
         logging.getLogger("distributed").setLevel(logging.WARNING)  # no scheduler chatter
     cluster = client = None
     try:
-        if scheduler:
-            try:
-                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise SchedulerError(f"--scheduler: {scheduler!r}: no Dask scheduler answered "
-                                     f"within {SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}),"
-                                     " allowed: the address of a running scheduler, e.g. "
-                                     "tcp://host:8786") from None
-        else:
-            n = workers or os.cpu_count() or 1
-            with _worker_start_guard():
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
-        futures = {}
-        ref_of: dict[int, int] = {}
-        if sw.similarity:
-            for idx in sw.groups.values():
-                for j in idx[1:]:
-                    ref_of[j] = idx[0]
-        def submit(i, ref_future=None):
-            s = sw.scenes[i]
-            args = [s.to_toml(), str(s.path) if s.path else None, str(out), cache_dir]
-            if i in ref_of:
-                r = sw.scenes[ref_of[i]]
-                return client.submit(_run_derived, *args, ref_future, str(_scene_dir(out, r)),
-                                     r.material["absorption_ratio"], key=f"scene-{s.hash()}",
-                                     retries=1, pure=False)
-            return client.submit(run_one, *args, key=f"scene-{s.hash()}", retries=1, pure=False)
-
-        ref_futures = {}
-        for i in todo:
-            if i in ref_of:
-                continue
-            futures[submit(i)] = i
-            ref_futures[i] = next(f for f, k in futures.items() if k == i)
-        for i in todo:
-            if i in ref_of:
-                rf = ref_futures.get(ref_of[i])
-                futures[submit(i, rf)] = i
+        client, cluster = _start_client(scheduler, workers)
+        futures = _submit_scenes(client, sw, todo, out, str(out / "cache"))
         for i in todo:
             cat.upsert(hash=sw.scenes[i].hash(), status="running", started=time.time())
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(sw.scenes), initial=n_skip, unit="scene", desc=sw.name)
-        for fut in as_completed(list(futures)):
-            i = futures[fut]
-            s = sw.scenes[i]
-            try:
-                row = fut.result()
-            except Exception as exc:  # worker died twice, cancelled, ...
-                row = {"hash": s.hash(), "name": s.name, "status": "failed",
-                       "error": f"{type(exc).__name__}: {exc}", "finished": time.time()}
-            row["params"] = sw.params[i]
-            cat.upsert(**row)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"{row['status']}: {s.name}")
-            if row["status"] == "failed":
-                log.warning("%s failed: %s", s.name, row.get("error"))
-        if bar is not None:
-            bar.close()
+        _collect(futures, cat, sw, n_skip, progress)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop quietly, the catalog stays resumable
         for name in ("distributed", "tornado", "asyncio"):
             logging.getLogger(name).setLevel(logging.CRITICAL)
@@ -420,6 +362,109 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
             cluster.close()
     _export(cat, out)
     return cat
+
+
+def _pending_scenes(sw: Sweep, cat: Catalog, out: Path) -> list[int]:
+    """Indices of the scenes to run (not done; failed ones only with retry_failed); marks
+    them and any scene new to the catalog "pending"."""
+    status = cat.status()
+
+    def done(s: Scene) -> bool:
+        return status.get(s.hash()) == "done" and (_scene_dir(out, s) / "DONE").is_file()
+
+    todo = [i for i, s in enumerate(sw.scenes)
+            if not done(s) and (sw.retry_failed or status.get(s.hash()) != "failed")]
+    for i, s in enumerate(sw.scenes):
+        if s.hash() not in status or i in todo:
+            cat.upsert(hash=s.hash(), name=s.name, params=sw.params[i], status="pending",
+                       error=None)
+    return todo
+
+
+def _start_client(scheduler: str | None, workers: int | None):
+    """(client, cluster): a client of the running scheduler at `scheduler`, or of a new
+    local cluster of `workers` single-threaded processes (cluster None for a scheduler)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SchedulerError(f"--scheduler: {scheduler!r}: no Dask scheduler answered "
+                                 f"within {SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}),"
+                                 " allowed: the address of a running scheduler, e.g. "
+                                 "tcp://host:8786") from None
+    n = workers or os.cpu_count() or 1
+    with _worker_start_guard():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
+
+
+def _submit_scenes(client, sw: Sweep, todo: list[int], out: Path, cache_dir: str) -> dict:
+    """Submit the scenes to run: similarity references first, then the scenes derived from
+    them (which wait on their reference's future). Returns {future: scene index}."""
+    ref_of: dict[int, int] = {}
+    if sw.similarity:
+        for idx in sw.groups.values():
+            for j in idx[1:]:
+                ref_of[j] = idx[0]
+
+    def submit(i, ref_future=None):
+        s = sw.scenes[i]
+        args = [s.to_toml(), str(s.path) if s.path else None, str(out), cache_dir]
+        if i in ref_of:
+            r = sw.scenes[ref_of[i]]
+            return client.submit(_run_derived, *args, ref_future, str(_scene_dir(out, r)),
+                                 r.material["absorption_ratio"], key=f"scene-{s.hash()}",
+                                 retries=1, pure=False)
+        return client.submit(run_one, *args, key=f"scene-{s.hash()}", retries=1, pure=False)
+
+    futures = {}
+    ref_futures = {}
+    for i in todo:
+        if i in ref_of:
+            continue
+        futures[submit(i)] = i
+        ref_futures[i] = next(f for f, k in futures.items() if k == i)
+    for i in todo:
+        if i in ref_of:
+            rf = ref_futures.get(ref_of[i])
+            futures[submit(i, rf)] = i
+    return futures
+
+
+def _collect(futures: dict, cat: Catalog, sw: Sweep, n_skip: int, progress: bool) -> None:
+    """Record each scene's row in the catalog as its future completes (a worker that died
+    twice records the scene "failed" with the error)."""
+    from dask.distributed import as_completed
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(sw.scenes), initial=n_skip, unit="scene", desc=sw.name)
+    for fut in as_completed(list(futures)):
+        i = futures[fut]
+        s = sw.scenes[i]
+        try:
+            row = fut.result()
+        except Exception as exc:  # worker died twice, cancelled, ...
+            row = {"hash": s.hash(), "name": s.name, "status": "failed",
+                   "error": f"{type(exc).__name__}: {exc}", "finished": time.time()}
+        row["params"] = sw.params[i]
+        cat.upsert(**row)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"{row['status']}: {s.name}")
+        if row["status"] == "failed":
+            log.warning("%s failed: %s", s.name, row.get("error"))
+    if bar is not None:
+        bar.close()
 
 
 def failed_scenes(cat: Catalog, sw: Sweep) -> list[str]:

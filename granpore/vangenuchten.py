@@ -180,9 +180,8 @@ def _fit_free_ends(pc, s, s_r, s_max, process, sampling) -> VGFit:
                  sampling=sampling, endpoints="fitted")
 
 
-def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
-    from scipy.optimize import least_squares
-
+def _fit_data(pc, s, s_r, s_max):
+    """The points with Pc > 0, the free end points and the checks a fit needs first."""
     if not (np.all(np.isfinite(pc)) and np.all(np.isfinite(s))):
         raise FitError("pc, saturation: non-finite values")
     good = pc > 0
@@ -196,11 +195,17 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
         raise FitError(f"flat curve: S spans only [{lo_s:.6g}, {hi_s:.6g}]")
     if s_r is not None and s_max is not None and not s_max > s_r:
         raise FitError(f"end points s_r = {s_r:.6g}, s_max = {s_max:.6g}: need s_max > s_r")
+    return pc, s, free_ends
+
+
+def _fit_start(pc, s, s_r, s_max, free_ends):
+    """Start vector and bounds of (log alpha, n[, s_r][, s_max]); alpha starts from the Pc
+    at S_e ~ 1/2."""
+    lo_s, hi_s = float(s.min()), float(s.max())
     if s_r is not None and s_max is not None:
         se_pts = (s - s_r) / (s_max - s_r)
     else:
         se_pts = (s - lo_s) / (hi_s - lo_s)
-    # start: alpha from Pc at S_e ~ 1/2 (geometric mean of the bracketing points)
     order = np.argsort(pc)
     mid = order[np.argmin(np.abs(se_pts[order] - 0.5))]
     x0 = [np.log(1.0 / pc[mid]), 4.0]
@@ -214,7 +219,11 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
         lb.append(hi_s - 1e-12)
         ub.append(1.0)
     x0 = np.clip(np.asarray(x0, float), np.asarray(lb) + 1e-12, np.asarray(ub) - 1e-12)
+    return x0, lb, ub
 
+
+def _unpacker(s_r, s_max, free_ends):
+    """x -> (alpha [1/Pa], n, s_r, s_max), the fixed end points filled in."""
     def unpack(x):
         a, n = np.exp(x[0]), x[1]
         i = 2
@@ -226,11 +235,13 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
         if "s_max" in free_ends:
             sm = x[i]
         return a, n, sr, sm
+    return unpack
 
-    def resid(x):
-        a, n, sr, sm = unpack(x)
-        se = (1.0 + (a * pc) ** n) ** (-(1.0 - 1.0 / n))
-        return sr + (sm - sr) * se - s
+
+def _best_least_squares(resid, x0, lb, ub):
+    """The lowest-cost trust-region fit over four starting n (the VG surface has shallow
+    valleys in n)."""
+    from scipy.optimize import least_squares
 
     best = None
     for n0 in (x0[1], 2.0, 10.0, 30.0):
@@ -245,12 +256,17 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
             best = r
     if best is None or not best.success or not np.all(np.isfinite(best.x)):
         raise FitError(f"least squares did not converge ({getattr(best, 'message', '')})")
-    a, n, sr, sm = unpack(best.x)
+    return best
+
+
+def _stderr(best, s, free_ends, alpha):
+    """R^2 and the parameters' standard errors from the Jacobian at the optimum."""
     res = best.fun
     ss_res = float(res @ res)
     ss_tot = float(((s - s.mean()) ** 2).sum())
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 0.0
-    dof = pc.size - npar
+    npar = 2 + len(free_ends)
+    dof = s.size - npar
     names = ["log_alpha", "n", *free_ends]
     try:
         cov = np.linalg.inv(best.jac.T @ best.jac) * (ss_res / dof if dof > 0 else np.inf)
@@ -260,7 +276,24 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
         err = np.full(npar, np.inf)
     err = np.where(np.isfinite(err), err, np.inf)
     stderr = {k: float(v) for k, v in zip(names, err)}
-    stderr["alpha"] = float(a * stderr.pop("log_alpha"))
+    stderr["alpha"] = float(alpha * stderr.pop("log_alpha"))
+    return r2, stderr
+
+
+def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
+    """Least-squares Van Genuchten fit of S(Pc) on the points with Pc > 0."""
+    pc, s, free_ends = _fit_data(pc, s, s_r, s_max)
+    x0, lb, ub = _fit_start(pc, s, s_r, s_max, free_ends)
+    unpack = _unpacker(s_r, s_max, free_ends)
+
+    def resid(x):
+        a, n, sr, sm = unpack(x)
+        se = (1.0 + (a * pc) ** n) ** (-(1.0 - 1.0 / n))
+        return sr + (sm - sr) * se - s
+
+    best = _best_least_squares(resid, x0, lb, ub)
+    a, n, sr, sm = unpack(best.x)
+    r2, stderr = _stderr(best, s, free_ends, a)
     return VGFit(process=process, alpha=float(a), n=float(n), s_r=float(sr), s_max=float(sm),
                  r2=float(r2), stderr=stderr, n_points=int(pc.size), sampling=sampling,
                  endpoints=endpoints)
