@@ -11,7 +11,8 @@
   points (a quadratic). Flat configurations stay well posed in this form.
 * `throat_closed`: whether the three cross-section discs cover the facet triangle (exact,
   from the power diagram of the three discs).
-* `msp_radius`: Mayer-Stowe-Princen meniscus radius of a throat formed by three circles.
+* `msp_radius`: Mayer-Stowe-Princen meniscus radius of a throat formed by three circles,
+  at zero or a given receding contact angle (`_msp_balance_angle`, derivation there).
 """
 
 from __future__ import annotations
@@ -538,14 +539,84 @@ def _msp_balance(prep, r, R):
     return a_nw - R * (l_ns + l_nw)
 
 
-def msp_radius(p2: np.ndarray, r: np.ndarray, r_inscribed: np.ndarray,
-               iterations: int = 45) -> np.ndarray:
-    """Mayer-Stowe-Princen entry radius [m] (zero contact angle) of facets p2 (B,3,2) with
-    cross-section radii r (B,3): the meniscus radius R with A_nw(R) = R (L_ns + L_nw). Found
-    by bisection on (0, r_inscribed] (relative precision 2^-45); closed throats give 0.
-    Corners whose grains are too far apart for a meniscus of radius R stay open (no corner).
-    The entry pressure of the throat is gamma / R (a prismatic meniscus), not 2 gamma / R.
+def _msp_balance_angle(prep, r, R, angle):
+    """The MS-P balance at receding contact angle `angle` [rad], 0 < angle < pi/2:
+    f(R) = A_nw - R (L_nw + cos(angle) L_ns).
+
+    Derivation (Princen 1969; Mason & Morrow 1991, their Eq. for a uniform tube of any
+    cross-section): when the non-wetting meniscus advances by dx along the throat axis, the
+    work Pc A_nw dx equals the new interfacial energy, gamma L_nw dx of non-wetting/wetting
+    interface plus (gamma_ns - gamma_ws) L_ns dx = gamma cos(angle) L_ns dx of solid that
+    changes from wetted to non-wetted (Young). The corner menisci are arcs of radius R in the
+    cross-section (no curvature along the axis), Pc = gamma / R, hence A_nw = R (L_nw +
+    cos(angle) L_ns); angle = 0 is `_msp_balance`.
+
+    Corner geometry: the arc of radius R meets grain circle k (radius r_k) at the contact
+    angle, measured through the wetting corner, so its centre O is at distance a_k with
+    a_k^2 = r_k^2 + R^2 + 2 r_k R cos(angle) from the grain centre (r_k + R when the angle is
+    0: tangency). In the triangle (grain centre k, contact point P_k, O) the angles are
+    delta_k at the grain centre, pi - angle at P_k and eps_k = angle - delta_k at O, with
+    tan delta_k = R sin(angle) / (r_k + R cos(angle)). The contact point lies delta_k closer
+    to the edge than the line k-O, so the wetting corner is the triangle (k, O, l) minus the
+    two triangles (k, P_k, O) (area r_k R sin(angle) / 2 each), the grain sectors of angle
+    phi_k - delta_k and the meniscus sector of angle alpha - eps_k - eps_l (alpha the angle
+    at O); the meniscus length is R (alpha - eps_k - eps_l). A corner has a meniscus when
+    the circle of radius R reaches both grains (a_k + a_l > d) with both contact points on
+    the pore side of the edge (phi_k >= delta_k, phi_l >= delta_l) and a positive arc
+    between them; otherwise it stays open (as at zero angle when a_k + a_l <= d). Every
+    extra condition holds identically at angle 0, and every term tends to its zero-angle
+    form, so R is continuous as the angle tends to 0.
     """
+    a_nw, vertex, dd = prep
+    a_nw = a_nw.copy()
+    c, s = np.cos(angle), np.sin(angle)
+    used = np.zeros(r.shape)
+    l_nw = np.zeros(R.shape)
+    for j, (k, l) in enumerate(((0, 1), (1, 2), (2, 0))):
+        d = dd[:, j]
+        rk, rl = r[:, k], r[:, l]
+        ak = np.sqrt(rk * rk + R * R + 2.0 * rk * R * c)
+        al = np.sqrt(rl * rl + R * R + 2.0 * rl * R * c)
+        xk = (d * d + ak * ak - al * al) / (2 * d)
+        yk = np.sqrt(np.maximum(ak * ak - xk * xk, 0.0))
+        phik = np.arctan2(yk, xk)
+        phil = np.arctan2(yk, d - xk)
+        alpha = np.pi - phik - phil
+        dk = np.arctan2(R * s, rk + R * c)
+        dl = np.arctan2(R * s, rl + R * c)
+        ek, el = angle - dk, angle - dl
+        arc = alpha - ek - el
+        has = (ak + al > d) & (phik >= dk) & (phil >= dl) & (arc >= 0)
+        corner = 0.5 * (d * yk - (rk + rl) * R * s - rk * rk * (phik - dk)
+                        - rl * rl * (phil - dl) - R * R * arc)
+        a_nw -= np.where(has, corner, 0.0)
+        used[:, k] += np.where(has, phik - dk, 0.0)
+        used[:, l] += np.where(has, phil - dl, 0.0)
+        l_nw += np.where(has, R * arc, 0.0)
+    l_ns = np.sum(r * np.maximum(vertex - used, 0.0), axis=1)
+    return a_nw - R * (l_nw + c * l_ns)
+
+
+def msp_radius(p2: np.ndarray, r: np.ndarray, r_inscribed: np.ndarray,
+               iterations: int = 45, contact_angle_deg: float = 0.0) -> np.ndarray:
+    """Mayer-Stowe-Princen entry radius [m] of facets p2 (B,3,2) with cross-section radii
+    r (B,3): the meniscus radius R with A_nw(R) = R (L_nw + cos(theta) L_ns), theta the
+    receding contact angle `contact_angle_deg` [degrees, 0 <= theta < 90]. Found by bisection
+    on (0, r_inscribed / cos(theta)] (relative precision 2^-45); closed throats give 0.
+    Corners whose grains are too far apart for a meniscus of radius R stay open (no corner).
+    The entry pressure of the throat is gamma / R (a prismatic meniscus), not 2 gamma / R:
+    the contact angle is inside R (it grows with theta), not a cos(theta) factor on top.
+    theta = 0 runs the zero-angle balance `_msp_balance` (the same numbers bit for bit as
+    before contact angles existed); theta > 0 `_msp_balance_angle`, which tends to it.
+
+    References: Mayer & Stowe (1965), J. Colloid Sci. 20:893-911; Princen (1969), J. Colloid
+    Interface Sci. 30:69-75 and 359-371; Mason & Morrow (1991), J. Colloid Interface Sci.
+    141:262-274.
+    """
+    theta = float(contact_angle_deg)
+    if not (np.isfinite(theta) and 0.0 <= theta < 90.0):
+        raise ValueError(f"contact_angle_deg: {contact_angle_deg!r}, allowed an angle in "
+                         "[0, 90) degrees")
     B = p2.shape[0]
     out = np.zeros(B)
     sel = np.flatnonzero(r_inscribed > 0)
@@ -553,15 +624,25 @@ def msp_radius(p2: np.ndarray, r: np.ndarray, r_inscribed: np.ndarray,
         return out
     P, rr, hi = p2[sel], r[sel], r_inscribed[sel].copy()
     prep = _msp_prepare(P, rr)
+    if theta == 0.0:
+        def balance(R):
+            return _msp_balance(prep, rr, R)
+    else:
+        rad = np.radians(theta)
+        hi = hi / np.cos(rad)      # the tube analogue r / (2 cos theta) lies below this
+
+        def balance(R):
+            return _msp_balance_angle(prep, rr, R, rad)
+    top = hi.copy()
     lo = np.zeros(sel.size)
-    capped = _msp_balance(prep, rr, hi) >= 0
+    capped = balance(hi) >= 0
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        pos = _msp_balance(prep, rr, mid) > 0
+        pos = balance(mid) > 0
         lo = np.where(pos, mid, lo)
         hi = np.where(pos, hi, mid)
     res = 0.5 * (lo + hi)
-    res[capped] = r_inscribed[sel][capped]
+    res[capped] = top[capped]
     out[sel] = res
     return out
 
