@@ -17,6 +17,11 @@ Capillary pressure Pc = P_air - P_water [Pa]; gamma the surface tension [N/m].
     min(gamma/r_i, gamma/r_ij) = gamma/max(r_i, r_ij) for imbibition; both variants can be
     expressed with :class:`Convention` (``drainage_body=True``, ``imbibition_body="max"``).
 
+Contact angles (`contact_angle`): ``receding_angle_deg`` theta_r multiplies the inscribed
+drainage criterion (and a body criterion) by cos(theta_r) and enters the MS-P radius itself
+(computed at theta_r by the network build); ``advancing_angle_deg`` theta_a multiplies every
+imbibition criterion by cos(theta_a). Both default to 0 (the numbers above bit for bit).
+
 Thresholds are kept in units of 1/m (Pc / gamma): gamma only rescales them, so one invasion
 order serves every gamma. Ties: radii are first rounded to 32 significant bits (relative
 2.3e-10, see `snap`), so radii that a lattice makes equal up to floating-point noise give
@@ -25,11 +30,12 @@ bit-identical thresholds and are invaded as one level, whatever the input order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..network.core import NetworkError, PoreNetwork
+from .contact_angle import ANGLE_FIELDS, check_angle, cos_deg
 
 
 @dataclass(frozen=True)
@@ -42,6 +48,11 @@ class Convention:
     imbibition_factor c_i in Pc = c_i gamma / R
     imbibition_body  "max": R = max(r_i, r_ij) (paper); "pore": R = r_i (Yade preset; a
                      degenerate unit without inscribed sphere, r_i = 0, takes R = r_ij)
+    receding_angle_deg  theta_r [degrees, 0 <= theta_r < 90] of drainage: Pc = c_d gamma
+                     cos(theta_r) / r_ij (inscribed) or c_d gamma / R_msp(theta_r) (MS-P, the
+                     network's radii must be built at theta_r); see `contact_angle`
+    advancing_angle_deg  theta_a [degrees, 0 <= theta_a < 90] of imbibition: Pc = c_i gamma
+                     cos(theta_a) / R
     """
 
     name: str
@@ -50,6 +61,8 @@ class Convention:
     imbibition_factor: float
     imbibition_body: str
     drainage_body: bool = False
+    receding_angle_deg: float = 0.0
+    advancing_angle_deg: float = 0.0
 
     def __post_init__(self) -> None:
         for f in ("drainage_factor", "imbibition_factor"):
@@ -62,6 +75,14 @@ class Convention:
         if self.imbibition_body not in ("max", "pore"):
             raise ValueError(f"Convention.imbibition_body: {self.imbibition_body!r}, "
                              "allowed 'max' or 'pore'")
+        for f in ANGLE_FIELDS:
+            object.__setattr__(self, f, check_angle(f"Convention.{f}", getattr(self, f)))
+
+    def with_angles(self, receding_angle_deg=None, advancing_angle_deg=None) -> Convention:
+        """This convention with the contact angles [degrees] that are not None replaced."""
+        ch = {k: v for k, v in zip(ANGLE_FIELDS, (receding_angle_deg, advancing_angle_deg),
+                                   strict=True) if v is not None}
+        return replace(self, **ch) if ch else self
 
 
 PRESETS: dict[str, Convention] = {
@@ -114,6 +135,12 @@ def directed_thresholds(network: PoreNetwork, conv: Convention, process: str,
     Pc must fall below it). Infinite where a zero radius allows no finite Pc (closed throats
     are left to the caller: they are never invaded).
     """
+    if process == "drainage" and conv.receding_angle_deg != 0:
+        return _drainage_at_angle(network, conv, target, throat)
+    if process == "imbibition" and conv.advancing_angle_deg != 0:
+        flat = replace(conv, advancing_angle_deg=0.0)
+        return cos_deg(conv.advancing_angle_deg) * directed_thresholds(
+            network, flat, process, target, throat)
     with np.errstate(divide="ignore"):
         if process == "drainage":
             if conv.drainage_radius == "inscribed":
@@ -121,6 +148,7 @@ def directed_thresholds(network: PoreNetwork, conv: Convention, process: str,
             else:
                 msp = network.require("throat_radius_msp")
                 _finite_nonneg("throat_radius_msp", msp)
+                _check_msp_angle(network, conv.receding_angle_deg)
                 rt = snap(msp)
             if not conv.drainage_body:
                 thr_t = np.where(rt > 0, conv.drainage_factor / np.where(rt > 0, rt, 1.0), np.inf)
@@ -136,6 +164,44 @@ def directed_thresholds(network: PoreNetwork, conv: Convention, process: str,
                 big = np.where(rp > 0, rp, rt)
             return conv.imbibition_factor / big   # > 0 on every open throat (r_ij > 0)
     raise ValueError(f"process: {process!r}, allowed 'drainage' or 'imbibition'")
+
+
+def msp_angle(network: PoreNetwork) -> float:
+    """The receding angle [degrees] the network's MS-P radii were computed at (0 if not
+    recorded: every network built before contact angles existed)."""
+    return float(network.metadata.get("msp_receding_angle_deg", 0.0))
+
+
+def _check_msp_angle(network: PoreNetwork, theta: float) -> None:
+    built = msp_angle(network)
+    if built != theta:
+        raise NetworkError(f"receding_angle_deg: {theta!r}, but this network's MS-P throat "
+                           f"radii were computed at {built!r} degrees; build it with "
+                           f"build_network(..., msp=True, receding_angle_deg={theta!r})")
+
+
+def _drainage_at_angle(network: PoreNetwork, conv: Convention, target: np.ndarray,
+                       throat: np.ndarray) -> np.ndarray:
+    """Drainage thresholds at theta_r > 0: c_d cos(theta_r) / r_ij (inscribed) or
+    c_d / R_msp(theta_r) (MS-P), a body criterion c_d cos(theta_r) / r_j on top."""
+    c = cos_deg(conv.receding_angle_deg)
+    if conv.drainage_radius == "inscribed":
+        rt, k = snap(network.throat_radius), c
+    else:
+        msp = network.require("throat_radius_msp")
+        _finite_nonneg("throat_radius_msp", msp)
+        _check_msp_angle(network, conv.receding_angle_deg)
+        rt, k = snap(msp), 1.0           # theta_r is inside R_msp
+    with np.errstate(divide="ignore"):
+        thr = np.where(rt > 0, conv.drainage_factor * k / np.where(rt > 0, rt, 1.0),
+                       np.inf)[throat]
+    if conv.drainage_body:
+        rj = snap(_pore_radius(network))[target]
+        with np.errstate(divide="ignore"):
+            body = np.where(rj > 0, conv.drainage_factor * c / np.where(rj > 0, rj, 1.0),
+                            np.inf)
+        thr = np.maximum(thr, body)
+    return thr
 
 
 def _pore_radius(network: PoreNetwork) -> np.ndarray:

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..network.core import PoreNetwork
 from .algorithm import solve
+from .contact_angle import check_angle
 from .conventions import Convention, directed_thresholds, get_convention, throat_open
 from .curve import Curve, State, _check_gamma
 from .graph import labels, topology
@@ -47,18 +48,76 @@ PROTOCOLS = ("event", "steps", "sweeps")
 
 def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Convention = "paper",
              initial: Curve | State | None = None, pc=None, name: str | None = None,
-             protocol: str | None = None, sweeps=None) -> Curve:
-    """Air invades from the top reservoir as Pc rises (see module doc for `initial`, `pc`,
-    `protocol`; `sweeps`: the switches of the sweeps protocol, see `sweeps.SweepSwitches`)."""
-    return _run(network, "drainage", gamma, preset, initial, pc, name, protocol, sweeps)
+             protocol: str | None = None, sweeps=None,
+             receding_angle_deg: float | None = None) -> Curve:
+    """Air invades from the top reservoir as Pc rises.
+
+    Parameters
+    ----------
+    network : PoreNetwork
+        The pore-unit network (MS-P presets need ``throat_radius_msp``).
+    gamma : float, default 0.072
+        Surface tension [N/m].
+    preset : str or Convention, default "paper"
+        Entry-pressure convention (`conventions.PRESETS`).
+    initial : Curve, State or None
+        Start state (None: S = 1); see the module docstring.
+    pc : array_like of float or None
+        Pc levels [Pa] of the step / sweeps protocol (None: the exact event curve).
+    name : str, optional
+        Process name of the curve (default from `initial`).
+    protocol : {"event", "steps", "sweeps"}, optional
+        Default: "event" without `pc`, "steps" with it.
+    sweeps : SweepSwitches, dict or None
+        Switches of the sweeps protocol (`sweeps.SweepSwitches`).
+    receding_angle_deg : float, optional
+        Receding contact angle theta_r [degrees], 0 <= theta_r < 90, through the water:
+        the inscribed criterion becomes c_d gamma cos(theta_r) / r_ij; the MS-P criterion
+        uses the network's MS-P radii, which must have been built at theta_r
+        (``build_network(..., msp=True, receding_angle_deg=theta_r)``). None: the
+        convention's (0 for the presets). See `contact_angle` for what this tube rule
+        ignores in sphere packings.
+
+    Returns
+    -------
+    Curve
+        The drainage curve (Pc [Pa], S), phases, trapped masks, per-unit Pc.
+    """
+    conv = _with_angles(preset, receding_angle_deg, None)
+    return _run(network, "drainage", gamma, conv, initial, pc, name, protocol, sweeps)
 
 
 def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
                preset: str | Convention = "paper", initial: Curve | State | None = None,
                pc=None, name: str | None = None, protocol: str | None = None,
-               sweeps=None) -> Curve:
-    """Water invades from the bottom reservoir as Pc falls (see module doc)."""
-    return _run(network, "imbibition", gamma, preset, initial, pc, name, protocol, sweeps)
+               sweeps=None, advancing_angle_deg: float | None = None) -> Curve:
+    """Water invades from the bottom reservoir as Pc falls.
+
+    Parameters are those of `drainage` (initial None: S = 0), except:
+
+    advancing_angle_deg : float, optional
+        Advancing contact angle theta_a [degrees], 0 <= theta_a < 90, through the water:
+        every imbibition criterion c_i gamma / R becomes c_i gamma cos(theta_a) / R. None:
+        the convention's (0 for the presets). See `contact_angle` (the tube rule ignores
+        the wall slope, which in sphere pores makes filling harder than cos(theta_a) says).
+
+    Returns
+    -------
+    Curve
+        The imbibition curve.
+    """
+    conv = _with_angles(preset, None, advancing_angle_deg)
+    return _run(network, "imbibition", gamma, conv, initial, pc, name, protocol, sweeps)
+
+
+def _with_angles(preset, receding, advancing) -> Convention:
+    """The preset's Convention with the contact angles given (ValueError naming a bad one)."""
+    conv = get_convention(preset)
+    if receding is not None:
+        receding = check_angle("receding_angle_deg", receding)
+    if advancing is not None:
+        advancing = check_angle("advancing_angle_deg", advancing)
+    return conv.with_angles(receding, advancing)
 
 
 def step_levels(curve: Curve, n: int) -> np.ndarray:
@@ -81,7 +140,9 @@ def step_levels(curve: Curve, n: int) -> np.ndarray:
 
 def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: float = 0.072,
                   preset: str | Convention = "paper", pc_steps=None, protocol: str = "event",
-                  include_parents: bool = False, sweeps=None) -> dict[str, Curve]:
+                  include_parents: bool = False, sweeps=None,
+                  receding_angle_deg: float | None = None,
+                  advancing_angle_deg: float | None = None) -> dict[str, Curve]:
     """Run the asked processes, chaining main curves from the primary of the other kind.
 
     main_drainage starts from the end of primary_imbibition, main_imbibition from the end of
@@ -90,7 +151,16 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
     int n (n levels from ``step_levels`` of the matching event curve, default 100) or an array
     of Pc levels [Pa] used for every process; `sweeps` the switches of the sweeps protocol
     (None: all on). Sweeps curves chain with their interface flags.
+
+    Parameters
+    ----------
+    receding_angle_deg, advancing_angle_deg : float, optional
+        Contact angles [degrees], each in [0, 90), through the water: theta_r for every
+        drainage, theta_a for every imbibition (see `drainage`, `imbibition` and the
+        `contact_angle` module). None: the convention's (0 for the presets, which gives the
+        zero-angle curves bit for bit).
     """
+    conv = _with_angles(preset, receding_angle_deg, advancing_angle_deg)
     procs = list(processes) if not isinstance(processes, str) else [processes]
     if not procs or any(p not in PROCESSES for p in procs):
         raise ValueError(f"processes: {procs!r}, allowed a non-empty list of "
@@ -102,7 +172,7 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
         need.add("primary_imbibition")
     if "main_imbibition" in need:
         need.add("primary_drainage")
-    kw = dict(gamma=gamma, preset=preset)
+    kw = dict(gamma=gamma, preset=conv)
     pkw = {} if protocol != "sweeps" else dict(protocol="sweeps", sweeps=sweeps)
     event: dict[str, Curve] = {}
     out: dict[str, Curve] = {}

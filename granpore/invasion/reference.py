@@ -44,19 +44,30 @@ def _thresholds(network: PoreNetwork, conv: Convention, direction: str):
     rmsp = None if network.throat_radius_msp is None else snap(network.throat_radius_msp)
     rp = None if network.pore_radius is None else snap(network.pore_radius)
     out = np.empty(src.size)
+    cr, ca = _cosines(conv)
     for k in range(src.size):                      # deliberately plain
         j = dst[k]
         if direction == "drainage":
-            r = rij[k] if conv.drainage_radius == "inscribed" else rmsp[tt[k]]
+            # tube rule cos(theta_r) on the inscribed circle and the body; MS-P carries it
+            if conv.drainage_radius == "inscribed":
+                p = conv.drainage_factor * cr / rij[k] if rij[k] > 0 else np.inf
+            else:
+                p = conv.drainage_factor / rmsp[tt[k]] if rmsp[tt[k]] > 0 else np.inf
             if conv.drainage_body:
-                r = min(r, rp[j])
-            out[k] = conv.drainage_factor / r if r > 0 else np.inf
+                p = max(p, conv.drainage_factor * cr / rp[j] if rp[j] > 0 else np.inf)
+            out[k] = p
         else:
             r = rp[j]
             if conv.imbibition_body == "max" or r <= 0:
                 r = max(r, rij[k])
-            out[k] = conv.imbibition_factor / r
+            out[k] = conv.imbibition_factor * ca / r
     return src, dst, out
+
+
+def _cosines(conv: Convention) -> tuple[float, float]:
+    """(cos theta_r, cos theta_a) of the convention's contact angles, from the degrees."""
+    return (float(np.cos(np.radians(conv.receding_angle_deg))),
+            float(np.cos(np.radians(conv.advancing_angle_deg))))
 
 
 def naive(network: PoreNetwork, direction: str, *, preset="paper", gamma: float = 0.072,
@@ -173,13 +184,18 @@ def naive_sweeps(network: PoreNetwork, direction: str, levels, *, preset="paper"
         nbrs[a[t]].append((int(b[t]), t))
         nbrs[b[t]].append((int(a[t]), t))
 
+    cr, ca = _cosines(conv)
+
     def drain_ok(t, j, p):                  # air enters unit j through throat t at Pc/gamma p
         if closed[t] or (sw.wall_faces_wet and wall_t[t]):
             return False
-        r = r_t[t] if conv.drainage_radius == "inscribed" else r_msp[t]
+        if conv.drainage_radius == "inscribed":
+            ok = r_t[t] > 0 and conv.drainage_factor * cr / r_t[t] <= p
+        else:
+            ok = r_msp[t] > 0 and conv.drainage_factor / r_msp[t] <= p
         if conv.drainage_body:
-            r = min(r, rp[j])
-        return r > 0 and conv.drainage_factor / r <= p
+            ok = ok and rp[j] > 0 and conv.drainage_factor * cr / rp[j] <= p
+        return ok
 
     def throat_ok(t, j, p):                 # imbibition throat (flag) test into unit j
         if closed[t]:
@@ -188,10 +204,10 @@ def naive_sweeps(network: PoreNetwork, direction: str, levels, *, preset="paper"
             return True
         if conv.imbibition_body == "pore" and rp[j] > 0:
             return True
-        return conv.imbibition_factor / r_t[t] >= p
+        return conv.imbibition_factor * ca / r_t[t] >= p
 
     def body_ok(j, p):
-        return rp[j] <= 0 or conv.imbibition_factor / rp[j] >= p
+        return rp[j] <= 0 or conv.imbibition_factor * ca / rp[j] >= p
 
     def connected(phase_water: bool, reservoir):
         ph = water if phase_water else ~water

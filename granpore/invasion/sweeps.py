@@ -116,6 +116,7 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 
 from ..network.core import PoreNetwork
+from .contact_angle import cos_deg
 from .conventions import Convention, directed_thresholds, snap, throat_open
 from .curve import Curve, State
 from .graph import labels, topology
@@ -212,7 +213,7 @@ def edge_arrays(network: PoreNetwork, conv: Convention, direction: str, sw: Swee
         if sw.wall_faces_wet:
             d_thr[wall_e] = np.inf
     else:
-        c = conv.imbibition_factor
+        c = conv.imbibition_factor * cos_deg(conv.advancing_angle_deg)   # 1.0 at theta_a = 0
         rp = snap(network.require("pore_radius"))
         rt = snap(network.throat_radius)[topo.throat]
         tgt = rp[topo.nbr]

@@ -194,7 +194,8 @@ def _column_rows(tri: Triangulation, X: np.ndarray, G: np.ndarray, th: _Throats)
 
 
 def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_region: str,
-             times: dict[str, float], t_all: float) -> PoreNetwork:
+             times: dict[str, float], t_all: float,
+             receding_angle_deg: float = 0.0) -> PoreNetwork:
     """The network of a periodic triangulation: volumes, throats, pore radii, the z cut and
     the roles, each stage timed into `times` (t_all: perf_counter at the start)."""
     pk = tri.packing
@@ -204,7 +205,7 @@ def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_reg
         R = pk.radii[tri.tets]
         void, vinfo = unit_void_volumes(tri, X, R, centroids=G)
     with timed(times, "throats"):
-        th = _unit_throats(tri, X, msp)
+        th = _unit_throats(tri, X, msp, receding_angle_deg)
     with timed(times, "pore_radius"):
         rpore, pinfo = geo.pore_radii(X, R) if pore_radius else (None, {})
     with timed(times, "flags"):
@@ -251,7 +252,8 @@ def assemble(tri: Triangulation, *, pore_radius: bool, msp: bool, saturation_reg
 
 # --------------------------------------------------------------------------- build
 def build_network(packing: Packing, *, pore_radius: bool = True, msp: bool = False,
-                  saturation_region: str = "internal") -> PoreNetwork:
+                  saturation_region: str = "internal",
+                  receding_angle_deg: float = 0.0) -> PoreNetwork:
     """Pore-unit network of a sphere packing (Sweijen et al. 2016, section 2.2).
 
     Regular (weighted Delaunay) triangulation of the sphere centres (weights r^2), one pore
@@ -271,6 +273,11 @@ def build_network(packing: Packing, *, pore_radius: bool = True, msp: bool = Fal
     saturation_region : {'internal', 'layer'}
         'internal' counts every non-reservoir unit in the saturation; 'layer' also leaves
         out units sharing a sphere with a boundary unit (the paper's stricter choice).
+    receding_angle_deg : float, default 0
+        Receding contact angle theta_r [degrees, 0 <= theta_r < 90] of the MS-P radii (used
+        only with msp=True): the MS-P balance A_nw = R (L_nw + cos(theta_r) L_ns)
+        (`geometry.msp_radius`). Recorded as metadata["msp_receding_angle_deg"] when not 0;
+        an MS-P drainage at another angle is refused (`invasion.contact_angle`).
 
     Returns
     -------
@@ -294,15 +301,31 @@ def build_network(packing: Packing, *, pore_radius: bool = True, msp: bool = Fal
     if not isinstance(packing, Packing):
         raise NetworkError(f"packing: expected a Packing, got {type(packing).__name__}")
     check_saturation_region(saturation_region)
+    theta = _msp_angle(receding_angle_deg)
     if not all(packing.periodic):
-        return build_walled(packing, pore_radius=pore_radius, msp=msp,
-                            saturation_region=saturation_region)
-    t_all = time.perf_counter()
-    times: dict[str, float] = {}
-    with timed(times, "triangulation"):
-        tri = regular_triangulation(packing)
-    return assemble(tri, pore_radius=pore_radius, msp=msp,
-                    saturation_region=saturation_region, times=times, t_all=t_all)
+        net = build_walled(packing, pore_radius=pore_radius, msp=msp,
+                           saturation_region=saturation_region, receding_angle_deg=theta)
+    else:
+        t_all = time.perf_counter()
+        times: dict[str, float] = {}
+        with timed(times, "triangulation"):
+            tri = regular_triangulation(packing)
+        net = assemble(tri, pore_radius=pore_radius, msp=msp,
+                       saturation_region=saturation_region, times=times, t_all=t_all,
+                       receding_angle_deg=theta)
+    if msp and theta != 0:                  # absent: 0 (zero-angle networks unchanged)
+        net.metadata["msp_receding_angle_deg"] = theta
+    return net
+
+
+def _msp_angle(value) -> float:
+    """A receding angle [degrees] in [0, 90), or NetworkError naming it."""
+    from ..invasion.contact_angle import check_angle
+
+    try:
+        return check_angle("receding_angle_deg", value)
+    except ValueError as exc:
+        raise NetworkError(str(exc)) from None
 
 
 def unit_void_volumes(tri: Triangulation, X: np.ndarray, R: np.ndarray, check: bool = True,
@@ -336,7 +359,8 @@ class _Throats:
     fallback: int           # throats solved by the fallback path
 
 
-def _unit_throats(tri: Triangulation, X: np.ndarray, msp: bool) -> _Throats:
+def _unit_throats(tri: Triangulation, X: np.ndarray, msp: bool,
+                  receding_angle_deg: float = 0.0) -> _Throats:
     A, fA, B, tsh = face_pairs(tri.neighbours, tri.nshift)
     # (T,3) sphere ids, (T,3,3) vertices, (T,3) radii, (T,3) centroids in one compiled pass
     tsph, tx, tr, tcen = face_gather(tri.tets, X, tri.packing.radii, A, fA)
@@ -344,7 +368,7 @@ def _unit_throats(tri: Triangulation, X: np.ndarray, msp: bool) -> _Throats:
     rmsp = None
     if msp:
         p2, _ = geo.to_plane(tx)
-        rmsp = geo.msp_radius(p2, tr, rij)
+        rmsp = geo.msp_radius(p2, tr, rij, contact_angle_deg=receding_angle_deg)
     return _Throats(A, fA, B, tsh, tsph, rij, tarea, tcen, rmsp, nfb)
 
 

@@ -385,10 +385,11 @@ def _sphere_two_walls(pk, ii, ss):
     return r, np.maximum(da * db - ar, 0.0), a_
 
 
-def _wall_throats(pk: Packing, wu: _WallUnits, msp: bool):
+def _wall_throats(pk: Packing, wu: _WallUnits, msp: bool, receding_angle_deg: float = 0.0):
     """Throats of all units (faces shared by two units), by the number of walls in the face:
     three spheres (the interior solver), two spheres + wall, one sphere + two walls.
-    Returns A, B, sphere ids (T,3), r_ij, void area, centre, MS-P radius (or None)."""
+    Returns A, B, sphere ids (T,3), r_ij, void area, centre, MS-P radius (or None; a face
+    with a wall takes r_ij / 2, over cos(theta_r) at a receding angle theta_r)."""
     x, rad, L = pk.positions, pk.radii, pk.lengths
     A, fA, B, _ = face_pairs(wu.nb, wu.nsh)
     fvA = FACE_VERTS[fA]
@@ -417,10 +418,13 @@ def _wall_throats(pk: Packing, wu: _WallUnits, msp: bool):
     rmsp = None
     if msp:
         rmsp = rij / 2.0
+        if receding_angle_deg != 0:
+            rmsp = rmsp / np.cos(np.radians(receding_angle_deg))
         if s0.size:
             txx = x[tids[s0]] + tshf[s0] * L
             p2, _ = geo.to_plane(txx)
-            rmsp[s0] = geo.msp_radius(p2, rad[tids[s0]], rij[s0])
+            rmsp[s0] = geo.msp_radius(p2, rad[tids[s0]], rij[s0],
+                                      contact_angle_deg=receding_angle_deg)
     ordr = np.lexsort((B, A))
     return (A[ordr], B[ordr], tids[ordr], rij[ordr], tarea[ordr], tcen[ordr],
             rmsp[ordr] if rmsp is not None else None)
@@ -441,7 +445,8 @@ def _reservoirs(pk: Packing, ids: np.ndarray):
 
 
 def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = False,
-                 saturation_region: str = "internal") -> PoreNetwork:
+                 saturation_region: str = "internal",
+                 receding_angle_deg: float = 0.0) -> PoreNetwork:
     """Network of a packing with walls on its non-periodic axes (see module docstring);
     the arguments and the result are those of `build.build_network`."""
     check_saturation_region(saturation_region)
@@ -461,7 +466,7 @@ def build_walled(packing: Packing, *, pore_radius: bool = True, msp: bool = Fals
         R = pk.radii[tri.tets]
         void, vinfo = _unit_voids(tri, X, R, wu)
     with timed(times, "throats"):
-        A, B, tids, rij, tarea, tcen, rmsp = _wall_throats(pk, wu, msp)
+        A, B, tids, rij, tarea, tcen, rmsp = _wall_throats(pk, wu, msp, receding_angle_deg)
     with timed(times, "pore_radius"):
         rpore = None
         if pore_radius:
