@@ -185,12 +185,13 @@ def cmd_network(args) -> int:
     from .outputs import check_output_dir, staged_output
     from .packing.io import read_packing
 
+    theta = _angle_option("--receding-angle", args.receding_angle) or 0.0
     out = check_output_dir(args.out)
     packing = read_packing(args.packing)
     from .network.build import build_network, network_summary
 
     net = build_network(packing, pore_radius=not args.no_pore_radius, msp=args.msp,
-                        saturation_region=args.saturation_region)
+                        saturation_region=args.saturation_region, receding_angle_deg=theta)
     with staged_output(out) as d:
         net.save(d / "network.npz")
         if args.vtk:
@@ -245,6 +246,9 @@ def cmd_run(args) -> int:
     scene = load_scene(args.scene)
     if args.packing:
         scene = scene.replace(**{"packing.file": str(Path(args.packing).resolve())})
+    angles = _angle_changes(args)
+    if angles:
+        scene = scene.replace(**angles)
     return _run_common(scene, args)
 
 
@@ -274,9 +278,44 @@ def cmd_curves(args) -> int:
         changes["invasion.pc_steps"] = args.pc_steps
     for name in _sweeps_off(args.sweeps_off):
         changes[f"invasion.sweeps.{name}"] = False
+    changes.update(_angle_changes(args))
     if changes:
         scene = scene.replace(**changes)
     return _run_common(scene, args)
+
+
+def _angle_option(option: str, value: float | None) -> float | None:
+    """A contact angle [degrees] given on the command line, checked (UsageError: one line)."""
+    if value is None:
+        return None
+    from .invasion.contact_angle import check_angle
+
+    try:
+        return check_angle(option, value)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _angle_changes(args) -> dict:
+    """Scene changes of --receding-angle / --advancing-angle (material.*_angle_deg)."""
+    out = {}
+    for opt, key in (("receding_angle", "receding_angle_deg"),
+                     ("advancing_angle", "advancing_angle_deg")):
+        v = _angle_option("--" + opt.replace("_", "-"), getattr(args, opt, None))
+        if v is not None:
+            out[f"material.{key}"] = v
+    return out
+
+
+def _angle_arguments(sp, advancing: bool = True) -> None:
+    """--receding-angle (drainage, MS-P radii) and --advancing-angle (imbibition) [deg]."""
+    sp.add_argument("--receding-angle", type=float, metavar="DEG",
+                    help="receding contact angle theta_r [deg] in [0, 90) of drainage "
+                    "(2 gamma cos theta_r / r_ij; MS-P radii at theta_r); default 0")
+    if advancing:
+        sp.add_argument("--advancing-angle", type=float, metavar="DEG",
+                        help="advancing contact angle theta_a [deg] in [0, 90) of imbibition "
+                        "(criteria times cos theta_a); default 0")
 
 
 def _sweeps_off(text: str | None) -> list[str]:
@@ -473,6 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--msp", action="store_true", help="also MS-P throat radii")
     sp.add_argument("--saturation-region", default="internal", choices=["internal", "layer"])
     sp.add_argument("--vtk", action="store_true", help="also write network.vtk for ParaView")
+    _angle_arguments(sp, advancing=False)
     sp.set_defaults(func=cmd_network)
 
     sp = sub.add_parser("run", help="scene end to end: packing, network, curves, fits, figure")
@@ -483,6 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="measured retention data to draw and fit beside the simulation")
     sp.add_argument("--compare-porosity", type=float, help="porosity turning the measured "
                     "theta into S (default: the file's, else the packing's void porosity)")
+    _angle_arguments(sp)
     common(sp)
     sp.set_defaults(func=cmd_run)
 
@@ -497,6 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--pc-steps", type=int, help="number of Pc levels (steps, sweeps)")
     sp.add_argument("--sweeps-off", metavar="SWITCH[,SWITCH]",
                     help="sweeps switches to turn off ('all' = the step protocol)")
+    _angle_arguments(sp)
     sp.add_argument("--no-figure", action="store_true")
     common(sp)
     sp.set_defaults(func=cmd_curves)

@@ -7,10 +7,11 @@ of exactly the inputs it depends on (`Scene.stage_hash`) plus the granpore and L
             by the file content)
   network   packing key + network section + which optional geometry is needed: pore-body
             radii r_i only when a process other than primary drainage is asked; MS-P throat
-            radii only for presets that use them
+            radii only for presets that use them (with the receding angle when it is not 0)
   invasion  network key + preset, processes, protocol, Pc steps (and the [invasion.sweeps]
-            switches with the sweeps protocol). The surface tension is not in
-            the key: gamma only rescales Pc, so a cached curve is rescaled to the scene's gamma.
+            switches with the sweeps protocol; the contact angles when not 0). The surface
+            tension is not in the key: gamma only rescales Pc, so a cached curve is rescaled
+            to the scene's gamma.
   fit       always recomputed (milliseconds).
 """
 
@@ -71,7 +72,8 @@ def convention(scene: Scene):
     conv = PRESETS[scene.invasion["preset"]]
     if scene.invasion["throat_radius"] != "preset":
         conv = dataclasses.replace(conv, drainage_radius=scene.invasion["throat_radius"])
-    return conv
+    return conv.with_angles(scene.material["receding_angle_deg"],
+                            scene.material["advancing_angle_deg"])
 
 
 def needs_msp(scene: Scene) -> bool:
@@ -84,7 +86,11 @@ def network_flags(scene: Scene) -> tuple[bool, bool]:
 
 
 def network_key(scene: Scene, pore_radius: bool, msp: bool) -> str:
-    return stage_key("network", scene.stage_hash("network"), pore_radius=pore_radius, msp=msp)
+    # MS-P radii depend on the receding angle: in the key only when built and not 0
+    theta = scene.material["receding_angle_deg"]
+    extra = {"msp_receding_angle_deg": theta} if msp and theta != 0 else {}
+    return stage_key("network", scene.stage_hash("network"), pore_radius=pore_radius, msp=msp,
+                     **extra)
 
 
 def cached_network_key(scene: Scene, cache: StageCache, verify: bool = True) -> str | None:
@@ -192,7 +198,8 @@ def get_network(scene: Scene, packing, cache: StageCache):
         from .network.build import build_network  # scipy.spatial, numba: only when building
 
         return build_network(packing, pore_radius=r, msp=m,
-                             saturation_region=scene.network["saturation_region"])
+                             saturation_region=scene.network["saturation_region"],
+                             receding_angle_deg=scene.material["receding_angle_deg"])
 
     n_hits = len(cache.hits)
     net = cache.get_or_run("network", key or network_key(scene, r, m), compute,

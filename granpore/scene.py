@@ -49,6 +49,9 @@ from ._resources import resource_dir, shipped
 
 DATA_DIR = resource_dir("data")   # data/ of the checkout, or granpore/data in a wheel
 PROCESSES = ("primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition")
+# material keys that only the invasion uses (and the network's MS-P radii): not in the
+# packing's hash, and in the others only when not 0
+CONTACT_ANGLES = ("receding_angle_deg", "advancing_angle_deg")
 
 
 class SceneError(ValueError):
@@ -104,6 +107,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "normal coefficient of restitution (viscous damping of contacts)"),
         "rolling_friction": Key(F, 0.0, _num(0), ">= 0",
                                 "rolling resistance coefficient (0 = off; 'rolling sds')"),
+        "receding_angle_deg": Key(F, 0.0, _num(0, 90, hi_open=True), "in [0, 90)",
+                                  "receding contact angle theta_r [deg] through the water, of "
+                                  "drainage (2 gamma cos theta_r / r_ij; MS-P at theta_r)"),
+        "advancing_angle_deg": Key(F, 0.0, _num(0, 90, hi_open=True), "in [0, 90)",
+                                   "advancing contact angle theta_a [deg] through the water, "
+                                   "of imbibition (criteria times cos theta_a)"),
     },
     "material.psd": {
         "kind": Key((str,), "normal", lambda v: v in ("normal", "lognormal", "sieve",
@@ -317,6 +326,9 @@ class Scene:
             d["packing"]["file"] = _file_digest(_resolve(d["packing"]["file"], self.path))
         if d["invasion"].get("protocol") != "sweeps":   # the switches matter to sweeps only
             d["invasion"].pop("sweeps", None)
+        for k in CONTACT_ANGLES:                  # zero angles: the hashes of before
+            if d["material"].get(k) == 0:
+                d["material"].pop(k, None)
         return d
 
     def hash(self) -> str:
@@ -329,7 +341,8 @@ class Scene:
         if stage == "packing":
             if c["packing"]["file"] is not None:
                 return _digest({"file": c["packing"]["file"]})
-            return _digest({"seed": c["seed"], "material": c["material"],
+            material = {k: v for k, v in c["material"].items() if k not in CONTACT_ANGLES}
+            return _digest({"seed": c["seed"], "material": material,
                             "packing": c["packing"]})
         if stage == "network":
             return _digest({"packing": self.stage_hash("packing"), "network": c["network"]})
@@ -338,7 +351,9 @@ class Scene:
             drop = {"surface_tension"} | ({"pc_steps"} if c["invasion"]["protocol"] == "event"
                                           else set())
             inv = {k: v for k, v in c["invasion"].items() if k not in drop}
-            return _digest({"network": self.stage_hash("network"), "invasion": inv})
+            angles = {k: c["material"][k] for k in CONTACT_ANGLES if k in c["material"]}
+            return _digest({"network": self.stage_hash("network"), "invasion": inv,
+                            **({"contact_angles": angles} if angles else {})})
         raise SceneError(f"stage: {stage!r}, allowed packing, network, invasion")
 
     def to_toml(self) -> str:
