@@ -185,6 +185,45 @@ def test_engine_equals_naive_oracle_at_angles(preset):
     np.testing.assert_allclose(mi.pc, base.pc * math.cos(math.radians(50.0)), rtol=1e-13)
 
 
+def test_sweeps_protocol_equals_naive_sweeps_at_angles():
+    from granpore.invasion.reference import naive_sweeps
+
+    net = delaunay_network(n_points=100, seed=3)
+    conv = Convention("paper", 2.0, "inscribed", 2.0, "max", receding_angle_deg=25.0,
+                      advancing_angle_deg=40.0)
+    ev = drainage(net, preset=conv)
+    p = ev.pc[np.isfinite(ev.pc) & (ev.pc > 0)]
+    lv_d = np.geomspace(p.min(), p.max(), 9)
+    pd = drainage(net, preset=conv, pc=lv_d, protocol="sweeps")
+    ref = naive_sweeps(net, "drainage", lv_d, preset=conv)
+    np.testing.assert_array_equal(pd.phase_water, ref["water"])
+    np.testing.assert_allclose(pd.saturation, ref["saturation"], rtol=0, atol=1e-12)
+    ev = imbibition(net, preset=conv, initial=ev)
+    p = ev.pc[np.isfinite(ev.pc) & (ev.pc > 0)]
+    lv_i = np.geomspace(p.min(), p.max(), 8)
+    mi = imbibition(net, preset=conv, pc=lv_i, protocol="sweeps", initial=pd)
+    ref = naive_sweeps(net, "imbibition", lv_i, preset=conv, initial_water=pd.phase_water)
+    np.testing.assert_array_equal(mi.phase_water, ref["water"])
+    np.testing.assert_array_equal(mi.interface, ref["flags"])
+    np.testing.assert_allclose(mi.saturation, ref["saturation"], rtol=0, atol=1e-12)
+
+
+def test_walled_network_msp_at_angle():
+    pk = testing.lattice_packing("sc", cells=3, radius=R, spacing=1.05,
+                                 periodic=(True, True, False))
+    n0 = build.build_network(pk, msp=True)
+    n30 = build.build_network(pk, msp=True, receding_angle_deg=30.0)
+    wall = (n0.throat_spheres < 0).any(axis=1) & (n0.throat_radius > 0)
+    assert wall.any() and (~wall & (n0.throat_radius > 0)).any()
+    c = math.cos(math.radians(30.0))
+    np.testing.assert_allclose(n0.throat_radius_msp[wall], n0.throat_radius[wall] / 2)
+    np.testing.assert_allclose(n30.throat_radius_msp[wall], n0.throat_radius[wall] / (2 * c))
+    inner = ~wall & (n0.throat_radius > 0)
+    assert np.all(n30.throat_radius_msp[inner] > n0.throat_radius_msp[inner])
+    d = drainage(n30, preset="yade", receding_angle_deg=30.0)
+    assert d.s_r < 1.0 and np.all(np.diff(d.pc) >= 0)
+
+
 # ----------------------------------------------------------------------- validation
 @pytest.mark.parametrize("bad", [90.0, 120.0, -1.0, float("nan"), float("inf"), "30", True])
 def test_bad_angles_name_field_and_range(bad):
