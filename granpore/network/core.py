@@ -85,6 +85,15 @@ class PoreNetwork:
         lengths (walls: 0); duplicated rows of a z-periodic column carry the extra +-1 on z.
     hidden_spheres : ndarray, (H,) int64, optional
         Ids of the spheres with an empty power cell (no unit; left out of the solid).
+    unit_pore : ndarray, (U,) int64, optional
+        Merged networks only (`granpore.network.merge.merge_pores`): the pore of each of the
+        U pore units of the unit network it was merged from; None on a unit network (each
+        unit its own pore). `pore_units` gives the members of each pore.
+    unit_spheres : ndarray, (U, 4) int64, optional
+        Merged networks only: the unit network's pore_spheres (for the VTK export); the
+        merged pore_spheres row of a pore is that of its representative unit.
+    unit_shift : ndarray, (U, 4, 3) int8, optional
+        Merged networks only: the unit network's pore_shift.
     metadata : dict
         Counts, porosities (network, nominal, void), the volume model's checks, the
         skin, stage timings [s] and the box (JSON-serialisable).
@@ -113,10 +122,14 @@ class PoreNetwork:
     throat_area: np.ndarray | None = None
     pore_shift: np.ndarray | None = None
     hidden_spheres: np.ndarray | None = None
+    unit_pore: np.ndarray | None = None
+    unit_spheres: np.ndarray | None = None
+    unit_shift: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        ints = {"pore_spheres", "throat_pores", "throat_spheres", "hidden_spheres"}
+        ints = {"pore_spheres", "throat_pores", "throat_spheres", "hidden_spheres", "unit_pore",
+                "unit_spheres"}
         bools = {"pore_internal", "pore_top", "pore_bottom", "pore_isolated"}
         for f in fields(self):
             if f.name == "metadata":
@@ -125,7 +138,7 @@ class PoreNetwork:
             if v is None:
                 continue
             dtype = (np.int64 if f.name in ints else bool if f.name in bools
-                     else np.int8 if f.name == "pore_shift" else np.float64)
+                     else np.int8 if f.name in ("pore_shift", "unit_shift") else np.float64)
             setattr(self, f.name, np.ascontiguousarray(v, dtype=dtype))
         m, t = self.n_pores, self.n_throats
         if self.pore_spheres.shape != (m, 4) or self.throat_pores.shape != (t, 2):
@@ -142,6 +155,11 @@ class PoreNetwork:
             raise NetworkError("a unit is both top and bottom reservoir")
         if np.any(self.pore_internal & (self.pore_top | self.pore_bottom)):
             raise NetworkError("a reservoir unit is marked internal")
+        if self.unit_pore is not None and self.unit_pore.size and (
+                self.unit_pore.min() < 0 or self.unit_pore.max() >= m
+                or np.bincount(self.unit_pore, minlength=m).min() == 0):
+            raise NetworkError("unit_pore: every pore needs at least one unit and every unit "
+                               f"one pore in [0, {m})")
 
     @property
     def n_pores(self) -> int:
@@ -152,6 +170,22 @@ class PoreNetwork:
     def n_throats(self) -> int:
         """T, the number of throats."""
         return int(self.throat_radius.shape[0])
+
+    @property
+    def merged(self) -> bool:
+        """Whether the pores are merged groups of units (`unit_pore` is set)."""
+        return self.unit_pore is not None
+
+    def pore_units(self) -> tuple[np.ndarray, np.ndarray]:
+        """Members of each pore as CSR (indptr (M+1,), units): the units of pore p are
+        ``units[indptr[p]:indptr[p + 1]]`` (ascending). A unit network: each pore its own unit."""
+        m = self.n_pores
+        if self.unit_pore is None:
+            return np.arange(m + 1, dtype=np.int64), np.arange(m, dtype=np.int64)
+        units = np.argsort(self.unit_pore, kind="stable").astype(np.int64)
+        indptr = np.zeros(m + 1, dtype=np.int64)
+        np.cumsum(np.bincount(self.unit_pore, minlength=m), out=indptr[1:])
+        return indptr, units
 
     def require(self, name: str) -> np.ndarray:
         """The optional array `name`, or a NetworkError naming the build option."""

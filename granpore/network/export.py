@@ -48,7 +48,9 @@ def to_openpnm(network):
     throat.area, throat.msp_radius (if built), labels pore.top / pore.bottom /
     pore.internal / pore.isolated and throat.periodic (the throats that cross a periodic
     boundary of the box; throat.image_shift (T, 3) gives the translation in box lengths from
-    the first unit's frame to the second's). Units: SI."""
+    the first unit's frame to the second's). A merged network exports its pores (coords: the
+    volume-weighted centre of each pore's units) and pore.n_units; parallel throats between
+    two pores stay separate throats. Units: SI."""
     try:
         import openpnm as op
     except ImportError as exc:  # pragma: no cover - optional dependency
@@ -75,17 +77,20 @@ def to_openpnm(network):
         v = getattr(network, f"pore_{name}")
         if v is not None:
             pn[f"pore.{name}"] = np.asarray(v, bool)
+    if network.unit_pore is not None:
+        pn["pore.n_units"] = np.bincount(network.unit_pore, minlength=network.n_pores)
     pn["throat.periodic"] = np.any(shift != 0, axis=1)
     pn["throat.image_shift"] = shift
     return pn
 
 
 def unit_cells(network, packing):
-    """Points (P,3) and cells (list of (vtk type, (K, n) point indices)) of the units."""
+    """Points (P,3) and cells (list of (vtk type, (K, n) point indices)) of the units (of a
+    merged network: of its unit network's units, `unit_spheres` / `unit_shift`)."""
     pk = packing.wrapped()
-    ids = network.pore_spheres
-    sh = network.pore_shift if network.pore_shift is not None else np.zeros(ids.shape + (3,),
-                                                                           np.int8)
+    ids = network.pore_spheres if network.unit_spheres is None else network.unit_spheres
+    shift = network.pore_shift if network.unit_spheres is None else network.unit_shift
+    sh = shift if shift is not None else np.zeros(ids.shape + (3,), np.int8)
     if ids.size and ids.max() >= pk.n:
         raise NetworkError(f"packing: {pk.n} spheres, but the network uses sphere id "
                            f"{int(ids.max())}: not the packing it was built from")
@@ -135,10 +140,14 @@ def unit_cells(network, packing):
 
 
 def to_vtk(network, path: str | os.PathLike, packing) -> Path:
-    """Write the units as a legacy ASCII VTK unstructured grid (atomic write)."""
+    """Write the units as a legacy ASCII VTK unstructured grid (atomic write). A merged
+    network writes one cell per unit with its pore's data and the cell data ``pore`` (the pore
+    id of the unit), so a filter on ``pore`` shows each merged pore."""
     path = Path(path)
     pts, cells = unit_cells(network, packing)
     order = np.concatenate([c[1] for c in cells]) if cells else np.zeros(0, int)
+    if network.unit_pore is not None:      # unit rows -> their pore's row
+        order = network.unit_pore[order]
     ncell = len(order)
     size = sum(c[2].shape[0] * (c[2].shape[1] + 1) for c in cells)
     data = {"volume": network.pore_volume, "internal": network.pore_internal.astype(int),
@@ -147,6 +156,8 @@ def to_vtk(network, path: str | os.PathLike, packing) -> Path:
         data["pore_radius"] = network.pore_radius
     if network.pore_isolated is not None:
         data["isolated"] = network.pore_isolated.astype(int)
+    if network.unit_pore is not None:
+        data["pore"] = np.arange(network.n_pores)
     with atomic_path(path) as tmp, open(tmp, "w") as fh:
         fh.write("# vtk DataFile Version 3.0\ngranpore pore units\nASCII\n"
                  "DATASET UNSTRUCTURED_GRID\n")
