@@ -189,17 +189,46 @@ def cmd_network(args) -> int:
     packing = read_packing(args.packing)
     from .network.build import build_network, network_summary
 
+    spec = _merge_option(args.merge)
+    if spec.active and args.no_pore_radius:
+        raise UsageError(f"--merge {args.merge}: merging needs the pore radii, allowed only "
+                         "without --no-pore-radius")
     net = build_network(packing, pore_radius=not args.no_pore_radius, msp=args.msp,
                         saturation_region=args.saturation_region)
+    if spec.active:
+        from .network.merge import merge_pores
+
+        net = merge_pores(net, spec, packing=packing)
     with staged_output(out) as d:
         net.save(d / "network.npz")
         if args.vtk:
             net.to_vtk(d / "network.vtk", packing)
     summary = network_summary(net, packing)
+    if spec.active:
+        summary.update(_merge_summary(net))
     print(f"network -> {out / 'network.npz'}")
     for k, v in summary.items():
         print(f"  {k:28s} {v:.6g}" if isinstance(v, float) else f"  {k:28s} {v}")
     return 0
+
+
+def _merge_option(text):
+    """The MergeSpec of a --merge option (UsageError naming the option otherwise)."""
+    from .network.merge import MergeSpec
+
+    try:
+        return MergeSpec.parse(text)
+    except ValueError as exc:
+        raise UsageError(f"--merge {text}: {exc}".replace("merge: ", "", 1)) from None
+
+
+def _merge_summary(net) -> dict:
+    md = net.metadata.get("merge", {})
+    return {"merge": md.get("label"), "pores": net.n_pores,
+            "units_per_internal_pore": md.get("units_per_internal_pore_mean"),
+            "units_per_pore_max": md.get("units_per_pore_max"),
+            "largest_pore_share": md.get("largest_pore_share"),
+            "merge_time_s": md.get("time_s")}
 
 
 def _print_fits(res) -> None:
@@ -227,7 +256,8 @@ def _run_common(scene, args) -> int:
                         compare_porosity=getattr(args, "compare_porosity", None))
     finally:
         prog.close()
-    print(f"{scene.name}: {res.network.n_pores} pore units, {res.network.n_throats} throats; "
+    what = "pores (merged)" if res.network.merged else "pore units"
+    print(f"{scene.name}: {res.network.n_pores} {what}, {res.network.n_throats} throats; "
           + ", ".join(f"{k} {'cached' if v else 'computed'}" for k, v in res.cached.items()))
     _print_fits(res)
     if res.comparison is not None:
@@ -245,6 +275,8 @@ def cmd_run(args) -> int:
     scene = load_scene(args.scene)
     if args.packing:
         scene = scene.replace(**{"packing.file": str(Path(args.packing).resolve())})
+    if args.merge is not None:
+        scene = scene.replace(**{"network.merge": _merge_option(args.merge).label})
     return _run_common(scene, args)
 
 
@@ -274,6 +306,8 @@ def cmd_curves(args) -> int:
         changes["invasion.pc_steps"] = args.pc_steps
     for name in _sweeps_off(args.sweeps_off):
         changes[f"invasion.sweeps.{name}"] = False
+    if args.merge is not None:
+        changes["network.merge"] = _merge_option(args.merge).label
     if changes:
         scene = scene.replace(**changes)
     return _run_common(scene, args)
@@ -473,6 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--msp", action="store_true", help="also MS-P throat radii")
     sp.add_argument("--saturation-region", default="internal", choices=["internal", "layer"])
     sp.add_argument("--vtk", action="store_true", help="also write network.vtk for ParaView")
+    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
+                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
+                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
     sp.set_defaults(func=cmd_network)
 
     sp = sub.add_parser("run", help="scene end to end: packing, network, curves, fits, figure")
@@ -483,6 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="measured retention data to draw and fit beside the simulation")
     sp.add_argument("--compare-porosity", type=float, help="porosity turning the measured "
                     "theta into S (default: the file's, else the packing's void porosity)")
+    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
+                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
+                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
     common(sp)
     sp.set_defaults(func=cmd_run)
 
@@ -498,6 +538,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sweeps-off", metavar="SWITCH[,SWITCH]",
                     help="sweeps switches to turn off ('all' = the step protocol)")
     sp.add_argument("--no-figure", action="store_true")
+    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
+                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
+                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
     common(sp)
     sp.set_defaults(func=cmd_curves)
 
@@ -551,8 +594,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "$GRANPORE_CACHE or ~/.cache/granpore)")
     sp.add_argument("--clear", action="store_true", help="remove entries (all, or those "
                     "selected by --stage / --older-than)")
-    sp.add_argument("--stage", action="append", choices=["packing", "network", "invasion",
-                                                          "fit", "figure"],
+    sp.add_argument("--stage", action="append", choices=["packing", "network", "merge",
+                                                          "invasion", "fit", "figure"],
                     help="only this stage (repeatable)")
     sp.add_argument("--older-than", type=float, metavar="DAYS", help="only entries not used "
                     "for DAYS days (without --clear: show what would go)")

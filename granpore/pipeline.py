@@ -8,7 +8,10 @@ of exactly the inputs it depends on (`Scene.stage_hash`) plus the granpore and L
   network   packing key + network section + which optional geometry is needed: pore-body
             radii r_i only when a process other than primary drainage is asked; MS-P throat
             radii only for presets that use them
-  invasion  network key + preset, processes, protocol, Pc steps (and the [invasion.sweeps]
+  merge     network key + the merge criterion, its constant and options (only when
+            [network] merge is not "none"; granpore.network.merge)
+  invasion  network key (+ merge criterion) + preset, processes, protocol, Pc steps (and the
+            [invasion.sweeps]
             switches with the sweeps protocol). The surface tension is not in
             the key: gamma only rescales Pc, so a cached curve is rescaled to the scene's gamma.
   fit       always recomputed (milliseconds).
@@ -79,8 +82,17 @@ def needs_msp(scene: Scene) -> bool:
 
 
 def network_flags(scene: Scene) -> tuple[bool, bool]:
-    """(pore radii needed, MS-P radii needed) for this scene's processes and preset."""
-    return needs_pore_radius(scene.invasion["processes"]), needs_msp(scene)
+    """(pore radii needed, MS-P radii needed) for this scene's processes and preset (merging
+    pores needs the pore radii)."""
+    return (needs_pore_radius(scene.invasion["processes"]) or merge_spec(scene).active,
+            needs_msp(scene))
+
+
+def merge_spec(scene: Scene):
+    """The scene's MergeSpec ([network] merge)."""
+    from .network.merge import MergeSpec
+
+    return MergeSpec.parse(scene.network.get("merge", "none"))
 
 
 def network_key(scene: Scene, pore_radius: bool, msp: bool) -> str:
@@ -129,6 +141,11 @@ def plan(scene: Scene, cache: StageCache | None = None) -> list[dict[str, str]]:
         + (["MS-P radii"] if needs_msp(scene) else [])
     rows.append(_plan_row("network", "cached" if cached_network_key(scene, cache)
                           else cache.status("network", keys["network"]), ", ".join(geo)))
+    spec = merge_spec(scene)
+    if spec.active:
+        nkey = cached_network_key(scene, cache) or keys["network"]
+        rows.append(_plan_row("merge", cache.status("merge", merge_key(nkey, spec)),
+                              f"merged pores, {spec.label} (at most {spec.max_units} units)"))
     rows.append(_plan_row("invasion", cache.status("invasion", keys["invasion"]),
                           f"{', '.join(_expanded(procs))} ({scene.invasion['protocol']}, "
                           f"preset {scene.invasion['preset']})"))
@@ -196,6 +213,29 @@ def get_network(scene: Scene, packing, cache: StageCache):
 
     n_hits = len(cache.hits)
     net = cache.get_or_run("network", key or network_key(scene, r, m), compute,
+                           lambda n, d: n.save(d / "network.npz"),
+                           lambda d: _from_file(PoreNetwork.load(d / "network.npz"),
+                                                d / "network.npz"))
+    return net, len(cache.hits) > n_hits
+
+
+def merge_key(network_key: str, spec) -> str:
+    return stage_key("merge", network_key, **spec.key())
+
+
+def get_merged(scene: Scene, packing, network, cache: StageCache):
+    """(the merged network of the scene's [network] merge, cache hit). The unit network
+    itself when merge = "none"."""
+    from .network.core import PoreNetwork
+    from .network.merge import merge_pores
+
+    spec = merge_spec(scene)
+    if not spec.active:
+        return network, False
+    nkey = cached_network_key(scene, cache, verify=False) or stage_keys(scene)["network"]
+    n_hits = len(cache.hits)
+    net = cache.get_or_run("merge", merge_key(nkey, spec),
+                           lambda: merge_pores(network, spec, packing=packing),
                            lambda n, d: n.save(d / "network.npz"),
                            lambda d: _from_file(PoreNetwork.load(d / "network.npz"),
                                                 d / "network.npz"))
@@ -361,6 +401,11 @@ def run_scene(scene: Scene | str | Path, out_dir: str | Path | None = None, *,
     say({"stage": "network"})
     res.network, res.cached["network"] = get_network(scene, res.packing, cache)
     res.timings["network_s"] = time.perf_counter() - t
+    if merge_spec(scene).active:
+        t = time.perf_counter()
+        say({"stage": "merge"})
+        res.network, res.cached["merge"] = get_merged(scene, res.packing, res.network, cache)
+        res.timings["merge_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
     say({"stage": "invasion"})

@@ -67,6 +67,23 @@ class Key:
     doc: str = ""
 
 
+def _merge_ok(v: str) -> bool:
+    from .network.merge import MergeSpec
+
+    try:
+        MergeSpec.parse(v)
+    except ValueError:
+        return False
+    return True
+
+
+def merge_label(scene: Scene) -> str:
+    """The scene's merge criterion in canonical form ("none", "throat:0.85", ...)."""
+    from .network.merge import MergeSpec
+
+    return MergeSpec.parse(scene.network.get("merge", "none")).label
+
+
 def _num(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
     def ok(v):
         if not math.isfinite(v):
@@ -161,6 +178,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "internal or layer",
                                  "which units count in S: all non-boundary units, or the "
                                  "paper's stricter choice excluding one layer at each face"),
+        "merge": Key((str,), "none", lambda v: _merge_ok(v),
+                     "none, throat or overlap, optionally with :CONSTANT > 0 (e.g. "
+                     "'throat:0.85', 'overlap:1')",
+                     "merge the units that split one pore (granpore.network.merge): "
+                     "r_ij >= c min(r_i, r_j) (throat, c = 0.85) or inscribed spheres "
+                     "overlapping (overlap, f = 1); at most 20 units per pore"),
     },
     "invasion": {
         "surface_tension": Key(F, 0.072, POS, "> 0", "gamma [N/m]"),
@@ -317,6 +340,12 @@ class Scene:
             d["packing"]["file"] = _file_digest(_resolve(d["packing"]["file"], self.path))
         if d["invasion"].get("protocol") != "sweeps":   # the switches matter to sweeps only
             d["invasion"].pop("sweeps", None)
+        if "merge" in d["network"]:      # unmerged scenes hash as before the key existed
+            from .network.merge import MergeSpec
+
+            label = MergeSpec.parse(d["network"].pop("merge")).label
+            if label != "none":
+                d["merge"] = label
         return d
 
     def hash(self) -> str:
@@ -331,14 +360,15 @@ class Scene:
                 return _digest({"file": c["packing"]["file"]})
             return _digest({"seed": c["seed"], "material": c["material"],
                             "packing": c["packing"]})
-        if stage == "network":
+        if stage == "network":   # the unit network: the merge is a stage of its own
             return _digest({"packing": self.stage_hash("packing"), "network": c["network"]})
         if stage == "invasion":
             # gamma only rescales Pc; with the exact event curve the Pc grid only samples it
             drop = {"surface_tension"} | ({"pc_steps"} if c["invasion"]["protocol"] == "event"
                                           else set())
             inv = {k: v for k, v in c["invasion"].items() if k not in drop}
-            return _digest({"network": self.stage_hash("network"), "invasion": inv})
+            merged = {"merge": c["merge"]} if "merge" in c else {}
+            return _digest({"network": self.stage_hash("network"), "invasion": inv, **merged})
         raise SceneError(f"stage: {stage!r}, allowed packing, network, invasion")
 
     def to_toml(self) -> str:
