@@ -393,6 +393,9 @@ def _assemble(net: PoreNetwork, labels: np.ndarray, n: int, spec: MergeSpec, cou
         "units_per_pore_max": int(per.max()),
         "units_per_pore_hist": np.bincount(per).tolist(),
         "merged_pores": int((per > 1).sum()),
+        "pores_at_cap": int((per >= spec.max_units).sum()) if spec.max_units > 1 else 0,
+        "units_in_pores_at_cap": float(per[per >= spec.max_units].sum() / m)
+        if spec.max_units > 1 else 0.0,
         "units_in_merged_pores": int(per[per > 1].sum()),
         "largest_pore_share": float(ivol.max() / tot) if ivol.size and tot > 0 else 0.0,
         "largest_pore_units": int(per[big]),

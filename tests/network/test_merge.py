@@ -201,6 +201,7 @@ def test_merge_guards_and_conservation(rnd):
             net.pore_volume[net.pore_internal].sum(), rel=1e-13)
         share = m.pore_volume[m.pore_internal].max() / net.pore_volume[net.pore_internal].sum()
         assert md["largest_pore_share"] == pytest.approx(share, rel=1e-12)
+        assert md["units_in_pores_at_cap"] == pytest.approx(per[per == 20].sum() / per.sum())
         # no throat inside a pore, every other throat kept
         assert not np.any(m.throat_pores[:, 0] == m.throat_pores[:, 1])
         inside = m.unit_pore[net.throat_pores[:, 0]] == m.unit_pore[net.throat_pores[:, 1]]
