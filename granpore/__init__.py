@@ -33,6 +33,7 @@ _LAZY = {
     "make_packing": ("granpore.packing.lammps_driver", "make_packing"),
     "PoreNetwork": ("granpore.network.core", "PoreNetwork"),
     "build_network": ("granpore.network.build", "build_network"),
+    "merge_pores": ("granpore.network.merge", "merge_pores"),
     "drainage": ("granpore.invasion", "drainage"),
     "imbibition": ("granpore.invasion", "imbibition"),
     "Curve": ("granpore.invasion", "Curve"),

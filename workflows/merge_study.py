@@ -140,7 +140,7 @@ def defaults_table(rows: pd.DataFrame) -> pd.DataFrame:
     for lab in dict.fromkeys(rows.label):
         r = {"group": lab, "n": int((rows[(rows.label == lab)].variant == "unmerged").sum())}
         for v in ("unmerged", "throat:0.85", "overlap:1", "throat:0.85 sphere",
-                  "throat:0.85 uncapped"):
+                  "throat:0.85 uncapped", "overlap:1 uncapped"):
             h = rows[(rows.label == lab) & (rows.variant == v)]
             r[f"{v}: S_max / S_r"] = (f"{fmt_pm(*mean_sd(h.s_max))} / {fmt_pm(*mean_sd(h.s_r))}"
                                       if len(h) else "—")

@@ -1,6 +1,7 @@
 """Pore-unit network: regular triangulation of a sphere packing and its pore geometry.
 
-`build_network(packing, ...)` builds a `PoreNetwork`; `network_summary` gives the CLI summary.
+`build_network(packing, ...)` builds a `PoreNetwork`; `network_summary` gives the CLI summary;
+`merge_pores(network, criterion)` merges the units that split one pore (network/merge.py).
 Both load their module on first use (numba kernels compile or load from cache then), so
 `import granpore.network` stays light; they are the functions themselves, with their own
 signature and docstring.
@@ -8,7 +9,7 @@ signature and docstring.
 
 from .core import NetworkError, PoreNetwork
 
-_LAZY = {"build_network": "build", "network_summary": "build"}
+_LAZY = {"build_network": "build", "network_summary": "build", "merge_pores": "merge"}
 
 
 def __getattr__(name: str):
@@ -23,4 +24,4 @@ def __dir__():
     return sorted(list(globals()) + list(_LAZY))
 
 
-__all__ = ["NetworkError", "PoreNetwork", "build_network", "network_summary"]
+__all__ = ["NetworkError", "PoreNetwork", "build_network", "merge_pores", "network_summary"]
