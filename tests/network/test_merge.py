@@ -248,16 +248,15 @@ def permuted(net: PoreNetwork, seed: int) -> tuple[PoreNetwork, np.ndarray]:
                        metadata=net.metadata), perm
 
 
-@pytest.mark.parametrize("crit", ["throat", "overlap", "throat:0.7"])
+@pytest.mark.parametrize("crit", ["throat", "overlap", "throat:0.7", "throat:0.3"])
 def test_unit_order_does_not_matter(rnd, crit):
     pk, net = rnd
     m = merge_pores(net, crit, packing=pk)
     pn, perm = permuted(net, 7)
     mp = merge_pores(pn, crit, packing=pk)
-    if m.metadata["merge"]["refused_by_cap"] == 0:
-        assert partition(net, m) == partition(pn, mp, perm)
-    else:                                     # the cap binds: same statistics at least
-        assert m.n_pores == mp.n_pores
+    # joins go strongest first and the cap looks at sizes only, so without ties in the
+    # scores the partition is the same even where the cap binds
+    assert partition(net, m) == partition(pn, mp, perm)
     a, b = curves(m), curves(mp)
     for p in a:
         np.testing.assert_allclose(a[p].saturation, b[p].saturation, atol=1e-12)
