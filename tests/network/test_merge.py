@@ -348,3 +348,18 @@ def test_openpnm_export_of_a_merged_network(rnd):
     assert pn.Np == m.n_pores and pn.Nt == m.n_throats
     np.testing.assert_array_equal(pn["pore.n_units"], np.bincount(m.unit_pore))
     assert pn["pore.volume"].sum() == pytest.approx(net.pore_volume.sum(), rel=1e-13)
+
+
+def test_inscribed_centres_touch_the_four_spheres_at_r_i(rnd):
+    """The overlap criterion's centres: each lies r_i from all four vertex spheres."""
+    from granpore.network.merge import inscribed_centres
+
+    pk, net = rnd
+    c = inscribed_centres(net, pk)
+    ok = np.isfinite(c[:, 0])
+    assert ok.mean() > 0.99
+    w = pk.wrapped()
+    x = w.positions[net.pore_spheres] + net.pore_shift * w.lengths
+    gap = np.linalg.norm(x - c[:, None, :], axis=2) - w.radii[net.pore_spheres]
+    np.testing.assert_allclose(gap[ok], np.repeat(net.pore_radius[ok, None], 4, 1),
+                               rtol=1e-9, atol=1e-9 * net.pore_radius.mean())
