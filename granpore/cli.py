@@ -511,33 +511,36 @@ def _human(n: int) -> str:
 
 
 # ----------------------------------------------------------------------------- main
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+SCENE_HELP = "scene TOML file, or the name of a shipped scene (see `granpore examples`)"
 
-    p = argparse.ArgumentParser(prog="granpore", description=(
-        "Capillary pressure-saturation curves of (swelling) granular materials "
-        "(DEM + pore-unit assembly, Sweijen et al. 2016)."),
-        epilog=("Exit codes: 0 success; 1 a computation or the system failed; 2 bad input "
-                f"(scene, packing file, option, --out); {EXIT_SCENES_FAILED} sweep finished "
-                "with failed scenes; 130 Ctrl-C; 143 SIGTERM."))
-    p.add_argument("--version", action="version", version=f"granpore {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = p.add_subparsers(dest="command", required=True)
 
-    def common(sp, out=True):
-        if out:
-            sp.add_argument("--out", required=True, help="output folder")
-        sp.add_argument("--cache-dir", default=None, help="stage cache (default "
-                        "$GRANPORE_CACHE or ~/.cache/granpore)")
-        sp.add_argument("--no-cache", action="store_true", help="recompute every stage")
-        sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+def _common(sp, out=True):
+    """--out, --cache-dir, --no-cache and --quiet of the commands that compute stages."""
+    if out:
+        sp.add_argument("--out", required=True, help="output folder")
+    sp.add_argument("--cache-dir", default=None, help="stage cache (default "
+                    "$GRANPORE_CACHE or ~/.cache/granpore)")
+    sp.add_argument("--no-cache", action="store_true", help="recompute every stage")
+    sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
-    scene_help = "scene TOML file, or the name of a shipped scene (see `granpore examples`)"
+
+def _merge_argument(sp):
+    """--merge CRITERION[:CONSTANT] (granpore.network.merge)."""
+    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
+                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
+                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
+
+
+def _add_pack(sub):
+    """The `granpore pack` subcommand."""
     sp = sub.add_parser("pack", help="DEM packing of a scene")
-    sp.add_argument("scene", help=scene_help)
-    common(sp)
+    sp.add_argument("scene", help=SCENE_HELP)
+    _common(sp)
     sp.set_defaults(func=cmd_pack)
 
+
+def _add_network(sub):
+    """The `granpore network` subcommand."""
     sp = sub.add_parser("network", help="pore-unit network of a packing file")
     sp.add_argument("packing", help="LAMMPS dump or x y z r file")
     sp.add_argument("--out", required=True)
@@ -547,13 +550,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--saturation-region", default="internal", choices=["internal", "layer"])
     sp.add_argument("--vtk", action="store_true", help="also write network.vtk for ParaView")
     _angle_arguments(sp, advancing=False)
-    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
-                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
-                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
+    _merge_argument(sp)
     sp.set_defaults(func=cmd_network)
 
+
+def _add_run(sub):
+    """The `granpore run` subcommand."""
     sp = sub.add_parser("run", help="scene end to end: packing, network, curves, fits, figure")
-    sp.add_argument("scene", help=scene_help)
+    sp.add_argument("scene", help=SCENE_HELP)
     sp.add_argument("--packing", help="use this packing file instead of the DEM")
     sp.add_argument("--no-figure", action="store_true")
     sp.add_argument("--compare", metavar="MEASURED.csv",
@@ -561,12 +565,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--compare-porosity", type=float, help="porosity turning the measured "
                     "theta into S (default: the file's, else the packing's void porosity)")
     _angle_arguments(sp)
-    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
-                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
-                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
-    common(sp)
+    _merge_argument(sp)
+    _common(sp)
     sp.set_defaults(func=cmd_run)
 
+
+def _add_curves(sub):
+    """The `granpore curves` subcommand."""
     sp = sub.add_parser("curves", help="curves and fits from an existing packing file")
     sp.add_argument("packing")
     sp.add_argument("--scene", help="take invasion/fit settings from this scene")
@@ -580,20 +585,27 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sweeps switches to turn off ('all' = the step protocol)")
     _angle_arguments(sp)
     sp.add_argument("--no-figure", action="store_true")
-    sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
-                    help="merge the units that split one pore: throat (r_ij >= c min(r_i, r_j), "
-                    "c = 0.85), overlap (inscribed spheres overlap, f = 1) or none")
-    common(sp)
+    _merge_argument(sp)
+    _common(sp)
     sp.set_defaults(func=cmd_curves)
 
+
+def _add_plan(sub):
+    """The `granpore plan` subcommand."""
     sp = sub.add_parser("plan", help="show the stages a run would compute or take from cache")
-    sp.add_argument("scene", help=scene_help)
+    sp.add_argument("scene", help=SCENE_HELP)
     sp.add_argument("--cache-dir", default=None)
     sp.set_defaults(func=cmd_plan)
 
+
+def _add_examples(sub):
+    """The `granpore examples` subcommand."""
     sp = sub.add_parser("examples", help="list the shipped example scenes and sweeps")
     sp.set_defaults(func=cmd_examples)
 
+
+def _add_sweep(sub):
+    """The `granpore sweep` subcommand."""
     sp = sub.add_parser("sweep", help="many scenes on Dask into a catalog (resumable)")
     sp.add_argument("sweep", help="sweep TOML: a base scene and the axes to vary")
     sp.add_argument("--out", required=True)
@@ -606,6 +618,9 @@ def build_parser() -> argparse.ArgumentParser:
                  "to resume).")
     sp.set_defaults(func=cmd_sweep)
 
+
+def _add_fit(sub):
+    """The `granpore fit` subcommand."""
     sp = sub.add_parser("fit", help="fit retention models to measured data (CSV)")
     sp.add_argument("measured", help="CSV: suction_pa|suction_hpa|suction_kpa|suction_cm|"
                     "suction_m|pf, theta|saturation|w_g_per_g [, branch]")
@@ -618,6 +633,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--water-density", type=float, help="kg/m^3 (default 1000)")
     sp.set_defaults(func=cmd_fit)
 
+
+def _add_law(sub):
+    """The `granpore law` subcommand."""
     sp = sub.add_parser("law", help="closed forms alpha(phi, Q), n, S_r, S_max of a sweep")
     sp.add_argument("sweep_out", help="sweep output folder (catalog) or folder with scenes.csv")
     sp.add_argument("--out", required=True, help="law.json to write")
@@ -631,6 +649,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--length-unit", default="cm", choices=["m", "cm", "mm"])
     sp.set_defaults(func=cmd_law)
 
+
+def _add_cache(sub):
+    """The `granpore cache` subcommand."""
     sp = sub.add_parser("cache", help="what the stage cache holds; --clear, --older-than")
     sp.add_argument("--cache-dir", default=None, help="stage cache (default "
                     "$GRANPORE_CACHE or ~/.cache/granpore)")
@@ -642,6 +663,23 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--older-than", type=float, metavar="DAYS", help="only entries not used "
                     "for DAYS days (without --clear: show what would go)")
     sp.set_defaults(func=cmd_cache)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="granpore", description=(
+        "Capillary pressure-saturation curves of (swelling) granular materials "
+        "(DEM + pore-unit assembly, Sweijen et al. 2016)."),
+        epilog=("Exit codes: 0 success; 1 a computation or the system failed; 2 bad input "
+                f"(scene, packing file, option, --out); {EXIT_SCENES_FAILED} sweep finished "
+                "with failed scenes; 130 Ctrl-C; 143 SIGTERM."))
+    p.add_argument("--version", action="version", version=f"granpore {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True)
+    for add in (_add_pack, _add_network, _add_run, _add_curves, _add_plan, _add_examples,
+                _add_sweep, _add_fit, _add_law, _add_cache):
+        add(sub)
     return p
 
 
