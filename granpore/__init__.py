@@ -14,6 +14,8 @@ with trapping -> Van Genuchten fits. SI units throughout.
     lab = gp.fit_retention(pc_pa, theta, model="brooks_corey")   # measured data, 6 models
     law = gp.fit_material_law("results/agm")    # a sweep's closed forms alpha(phi, Q), ...
 
+Every error granpore raises derives from `granpore.GranporeError`.
+
 `import granpore` is light: numpy only; LAMMPS, scipy, pandas load on first use.
 """
 
@@ -27,6 +29,7 @@ _LAZY = {
     "load_scene": ("granpore.scene", "load_scene"),
     "Scene": ("granpore.scene", "Scene"),
     "SceneError": ("granpore.scene", "SceneError"),
+    "GranporeError": ("granpore.errors", "GranporeError"),
     "Packing": ("granpore.packing.core", "Packing"),
     "read_packing": ("granpore.packing.io", "read_packing"),
     "write_packing": ("granpore.packing.io", "write_packing"),

@@ -29,6 +29,8 @@ import os
 import sys
 from pathlib import Path
 
+from .errors import GranporeError
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
@@ -57,7 +59,7 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     return tuple(errs)
 
 
-class UsageError(Exception):
+class UsageError(GranporeError):
     """A bad command-line value (one line naming the option, the value and what is allowed)."""
 
 

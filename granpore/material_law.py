@@ -37,13 +37,15 @@ from typing import Any
 
 import numpy as np
 
+from .errors import GranporeError
+
 IMB, DR = "primary_imbibition", "main_drainage"
 QUANTITIES = ("alpha", "n", "s_r", "s_max")
 LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}     # metres per unit
 RHO_W_G = 9806.65                                      # Pa per m of water
 
 
-class LawError(ValueError):
+class LawError(GranporeError, ValueError):
     """Bad input to the law (too few scenes, unknown process, a point outside the range)."""
 
 

@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import GranporeError
+
 RHO_W_G = 9806.65          # Pa per m of water (rho_w g, conventional)
 SUCTION_TO_PA = {"suction_pa": 1.0, "suction_hpa": 100.0, "suction_kpa": 1000.0,
                  "suction_cm": RHO_W_G / 100.0, "suction_m": RHO_W_G}
@@ -47,7 +49,7 @@ BRANCHES = ("drainage", "imbibition")
 META_KEYS = ("porosity", "dry_bulk_density", "water_density")
 
 
-class MeasuredDataError(ValueError):
+class MeasuredDataError(GranporeError, ValueError):
     """A measured-data file that does not follow the grammar (one line, names the place)."""
 
 

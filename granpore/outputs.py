@@ -24,11 +24,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
+from .errors import GranporeError
+
 MANIFEST_NAME = ".granpore_manifest.json"
 STAGING_PREFIX = ".granpore-staging."
 
 
-class OutputError(Exception):
+class OutputError(GranporeError):
     """An output folder that cannot be used (a file, under a file, not writable)."""
 
 

@@ -26,11 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import GranporeError
+
 RHO_SOLID = 1600.0  # dry AGM [kg/m^3] (Mirnyy et al. 2012)
 RHO_WATER = 1000.0  # [kg/m^3]
 
 
-class PSDError(ValueError):
+class PSDError(GranporeError, ValueError):
     """Invalid size distribution parameters."""
 
 

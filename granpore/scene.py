@@ -46,12 +46,13 @@ import numpy as np
 
 from . import psd as _psd
 from ._resources import resource_dir, shipped
+from .errors import GranporeError
 
 DATA_DIR = resource_dir("data")   # data/ of the checkout, or granpore/data in a wheel
 PROCESSES = ("primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition")
 
 
-class SceneError(ValueError):
+class SceneError(GranporeError, ValueError):
     """Invalid scene (names the key, the value and what is allowed)."""
 
 

@@ -28,10 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from .errors import GranporeError
+
 N_MIN, N_MAX = 1.0 + 1e-6, 200.0
 
 
-class FitError(ValueError):
+class FitError(GranporeError, ValueError):
     """The points cannot be fitted (too few, flat, non-finite, no convergence)."""
 
 

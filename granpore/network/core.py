@@ -29,8 +29,10 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import GranporeError
 
-class NetworkError(ValueError):
+
+class NetworkError(GranporeError, ValueError):
     """Invalid network data or a triangulation that cannot be built."""
 
 

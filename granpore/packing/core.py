@@ -11,8 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import GranporeError
 
-class PackingError(ValueError):
+
+class PackingError(GranporeError, ValueError):
     """Invalid packing data (names the field, the value and what is allowed)."""
 
 

@@ -23,12 +23,13 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..errors import GranporeError
 from ..periodic import minimum_image, wrap
 
 CLASS_RATIO = 2.0     # radius ratio spanned by one size class
 
 
-class CloudError(RuntimeError):
+class CloudError(GranporeError, RuntimeError):
     """The cloud could not be placed (solid fraction too high for random addition)."""
 
 

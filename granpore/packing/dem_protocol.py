@@ -32,6 +32,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..errors import GranporeError
+
 log = logging.getLogger("granpore.dem")
 
 # ----------------------------------------------------------------- protocol constants
@@ -71,7 +73,7 @@ UNB_STALL_INERTIAL = 10.0  # ... and this many inertial times d sqrt(rho/P) (rea
 UNB_PROGRESS = 0.1     # progress: a new minimum this fraction below the best so far
 
 
-class DEMError(RuntimeError):
+class DEMError(GranporeError, RuntimeError):
     """The DEM compaction failed; the message says what was reached and what to change.
 
     Attributes (None where unknown): phase, the controller phase it failed in ('compress',
