@@ -17,9 +17,9 @@ overlaps) on the same seeds.
 The S_max study (the paper's S_max = 0.90 against ~0.58 here) measures, on the same networks:
 the Pc-step count (geometric and fixed-increment grids, fine drainage with coarse imbibition),
 walls and the paper's one-layer saturation region, Yade's closed wall facets (an emulator of
-Yade's TwoPhaseFlowEngine step loop, `yade_steps`, checked against our step protocol), air
-escaping through the lateral walls, imbibition controlled by throats only, and imbibition
-without air trapping; plus the air-cluster diagnostics that explain the level.
+Yade's TwoPhaseFlowEngine step loop, granpore.invasion.reference.yade_steps, checked against
+our step protocol), air escaping through the lateral walls, imbibition controlled by throats
+only, and imbibition without air trapping; plus the air-cluster diagnostics that explain the level.
 
 Writes to --out: table1.{csv,md} and table1_steps.{csv,md} (Table 1: experiment, paper, ours
 with the event / step protocol), fits.csv (every fit), packings.{csv,md} (+ packings_all.csv),
@@ -36,11 +36,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from _common import (  # noqa: E402
+import numpy as np
+import pandas as pd
+from _common import (
     ROOT,
     Timer,
     base_parser,
@@ -61,6 +59,8 @@ from _common import (  # noqa: E402
     write_metadata,
     write_table,
 )
+
+from granpore.invasion.reference import yade_steps
 
 SCENE_FILE = ROOT / "data" / "scenes" / "hostun_phi039.toml"
 GAMMA = 0.072
@@ -151,96 +151,6 @@ def curve_params(curves: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- Yade emulator
-def _reach(m: int, src: np.ndarray, eu, ev, emask) -> np.ndarray:
-    """Units reachable from the `src` mask along the directed edges eu -> ev where emask."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import breadth_first_order
-
-    u = np.concatenate([np.full(int(src.sum()), m), eu[emask]])
-    v = np.concatenate([np.flatnonzero(src), ev[emask]])
-    g = coo_matrix((np.ones(u.size, np.int8), (u, v)), shape=(m + 1, m + 1)).tocsr()
-    order = breadth_first_order(g, m, directed=True, return_predecessors=False)
-    out = np.zeros(m + 1, bool)
-    out[order] = True
-    return out[:m]
-
-
-def _connected(m: int, phase: np.ndarray, reservoir: np.ndarray, tp: np.ndarray) -> np.ndarray:
-    """Units of `phase` linked to `reservoir` units through units of that phase."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    a, b = tp[:, 0], tp[:, 1]
-    k = phase[a] & phase[b]
-    g = coo_matrix((np.ones(int(k.sum())), (a[k], b[k])), shape=(m, m))
-    _, lab = connected_components(g, directed=False)
-    good = np.zeros(lab.max() + 1, bool)
-    good[np.unique(lab[reservoir & phase])] = True
-    return good[lab] & phase
-
-
-def yade_steps(net, levels_dr, levels_im, preset: str = "paper", closed=None,
-               air_trapping: bool = True) -> dict:
-    """Primary drainage then main imbibition as Yade's TwoPhaseFlowEngine.invasion1 runs them
-    (Yade source, pkg/pfv/TwoPhaseFlowEngine.cpp, 2014-2016): at each Pc level every unit
-    reachable from the invading phase's reservoir-connected units through invadable throats is
-    invaded at once (`invasionSingleCell`, recursive; trapped clusters of the invading phase
-    merge when reached), then reservoir connectivity is recomputed through *every* facet
-    (`WResRecursion` / `NWResRecursion` ignore throat radii) and the rest is trapped
-    (`checkTrap`); a trapped cluster keeps the Pc of its trapping and is never invaded again.
-    Thresholds are the preset's (`directed_thresholds`); zero-radius throats neither invade
-    nor link (as in granpore.invasion; in Yade such facets are rare with stiff grains and
-    would link phases). `closed` (T,) marks throats closed
-    to invasion but still linking phases in the trapping check (Yade's negative throat radii
-    of facets with a wall vertex); air_trapping=False lets all air escape (no air trapped).
-    Independent of the event/step engine of granpore.invasion: with nothing closed it must
-    reproduce the step protocol exactly (checked by the workflow). Returns {process: (levels,
-    S)} with S over the internal units."""
-    from granpore.invasion.conventions import directed_thresholds, get_convention
-
-    conv = get_convention(preset)
-    m, tp = net.n_pores, net.throat_pores
-    top, bot = net.pore_top, net.pore_bottom
-    fixed = top | bot
-    nt = len(tp)
-    eu = np.concatenate([tp[:, 0], tp[:, 1]])
-    ev = np.concatenate([tp[:, 1], tp[:, 0]])
-    et = np.concatenate([np.arange(nt), np.arange(nt)])
-    thr_d = directed_thresholds(net, conv, "drainage", ev, et)     # Pc / gamma [1/m]
-    thr_i = directed_thresholds(net, conv, "imbibition", ev, et)
-    shut = np.zeros(nt, bool) if closed is None else np.asarray(closed, bool)
-    ok = ~shut[et] & (net.throat_radius[et] > 0)
-    tp = tp[net.throat_radius > 0]       # links of the trapping check (closed ones included)
-    inside, vol = net.pore_internal, net.pore_volume
-
-    def sat(w):
-        return float(vol[inside & w].sum() / vol[inside].sum())
-
-    water = ~top
-    out = {}
-    for proc, levels in (("drainage", levels_dr), ("imbibition", levels_im)):
-        res_w = _connected(m, water, bot, tp)
-        res_a = _connected(m, ~water, top, tp) if air_trapping else ~water
-        s = []
-        for pc in levels:
-            k = pc / GAMMA          # compared in Pc / gamma, as granpore.invasion does
-            if proc == "drainage":
-                target = water & res_w & ~fixed           # untrapped water
-                merge = ~water & ~res_a & ~fixed          # trapped air rejoins
-                em = ok & ((target[ev] & (thr_d <= k)) | merge[ev])
-                water = water & ~_reach(m, res_a, eu, ev, em)
-            else:
-                target = ~water & res_a & ~fixed          # untrapped air
-                merge = water & ~res_w & ~fixed           # trapped water rejoins
-                em = ok & ((target[ev] & (thr_i >= k)) | merge[ev])
-                water = water | _reach(m, res_w, eu, ev, em)
-            res_w = _connected(m, water, bot, tp)
-            res_a = _connected(m, ~water, top, tp) if air_trapping else ~water
-            s.append(sat(water))
-        out[proc] = (np.asarray(levels, float), np.asarray(s))
-    return out
-
-
 def emulator_params(em: dict) -> dict:
     pd_, sd_ = em["drainage"]
     pi_, si_ = em["imbibition"]
@@ -254,17 +164,14 @@ def emulator_params(em: dict) -> dict:
 # ----------------------------------------------------------------------------- S_max study
 def air_diagnostics(net, curve) -> dict:
     """Air left after imbibition: number fraction of internal units, clusters (trapped)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    from granpore.invasion.conventions import throat_open
+    from granpore.invasion.graph import labels, topology
 
+    topo = topology(net)
     air = ~curve.phase_water
-    tp = net.throat_pores
-    k = air[tp[:, 0]] & air[tp[:, 1]] & (net.throat_radius > 0)
-    _, lab = connected_components(coo_matrix((np.ones(int(k.sum())), (tp[k, 0], tp[k, 1])),
-                                             shape=(net.n_pores,) * 2), directed=False)
+    lab, _, _ = labels(topo, throat_open(net)[topo.throat], air, topo.top, topo.bottom)
     trapped = curve.trapped_air & net.pore_internal
-    sizes = np.bincount(lab[trapped])
-    sizes = sizes[sizes > 0]
+    sizes = np.unique(lab[trapped], return_counts=True)[1]
     return {"air_number_fraction": float(air[net.pore_internal].mean()),
             "air_volume_fraction": 1.0 - curve.s_max,
             "trapped_clusters": int(sizes.size),
@@ -312,7 +219,7 @@ def smax_variants(net, net_layer, boundary: str, preset: str, quick: bool) -> li
     lv_dr = dr.pc_levels
     lv_im = step_levels(im_ev, PC_STEPS)
     add(V_NOTRAP, "trapping", emulator_params(yade_steps(
-        net, lv_dr, lv_im, preset, air_trapping=False)))
+        net, lv_dr, lv_im, preset, gamma=GAMMA, air_trapping=False)))
     if boundary == "walls":
         for prot in ("event", "steps"):
             c = run_curves(net_layer, preset, prot)
@@ -324,7 +231,7 @@ def smax_variants(net, net_layer, boundary: str, preset: str, quick: bool) -> li
                 curve_params(run_curves(esc, preset, prot)))
         wall_t = (net.throat_spheres < 0).any(axis=1)
         add(V_YADE_WALLS, "walls", emulator_params(
-            yade_steps(net, lv_dr, lv_im, preset, closed=wall_t)))
+            yade_steps(net, lv_dr, lv_im, preset, gamma=GAMMA, closed=wall_t)))
     return rows
 
 
@@ -332,7 +239,7 @@ def emulator_check(net, preset: str) -> float:
     """Max |S difference| between the Yade emulator and our step protocol (100 levels)."""
     st = run_curves(net, preset, "steps", PC_STEPS)
     dr, im = st["primary_drainage"], st["main_imbibition"]
-    em = yade_steps(net, dr.pc_levels, im.pc_levels, preset)
+    em = yade_steps(net, dr.pc_levels, im.pc_levels, preset, gamma=GAMMA)
     return float(max(np.abs(em["drainage"][1] - dr.saturation).max(),
                      np.abs(em["imbibition"][1] - im.saturation).max()))
 

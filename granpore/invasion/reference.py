@@ -9,6 +9,10 @@ invader into reservoir-connected defender; invade every such target at exactly p
 (closure at p, invader connectivity re-labelled after each round, defender eligibility frozen
 at the start of the event); record (running extreme of p, S); re-label. Step protocol: for
 each level, the same closure with every threshold reached at that level, then re-label.
+
+Also here: `yade_steps`, an emulator of the step loop of Yade's TwoPhaseFlowEngine (the code
+of Sweijen et al. 2016), built from scipy graph searches (`reachable`, `reservoir_connected`);
+the oracle of the step protocol and the tool of the workflows' S_max study.
 """
 
 from __future__ import annotations
@@ -19,7 +23,26 @@ from ..network.core import PoreNetwork
 from .conventions import Convention, get_convention, snap
 
 
-def _connected(network: PoreNetwork, phase: np.ndarray, reservoir: np.ndarray) -> np.ndarray:
+def reservoir_connected(network: PoreNetwork, phase: np.ndarray,
+                        reservoir: np.ndarray) -> np.ndarray:
+    """Units of a phase linked to its reservoir through units of that phase.
+
+    Parameters
+    ----------
+    network : PoreNetwork
+        Only its throats with radius r_ij > 0 link units (a closed throat links nothing).
+    phase : (M,) bool
+        Units holding the phase.
+    reservoir : (M,) bool
+        The phase's reservoir units (``network.pore_top`` for air, ``pore_bottom`` for
+        water).
+
+    Returns
+    -------
+    (M,) bool
+        `phase` units in a connected component (scipy ``connected_components``) of the phase
+        that holds a `reservoir` unit of the phase.
+    """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -85,7 +108,7 @@ def naive(network: PoreNetwork, direction: str, *, preset="paper", gamma: float 
         nonlocal water
         hit = np.zeros(m, dtype=bool)
         while True:
-            conn = _connected(network, invader(water), inv_res)
+            conn = reservoir_connected(network, invader(water), inv_res)
             cand = conn[src] & eligible[dst] & ~hit[dst] & reach(thr)
             if not cand.any():
                 return hit
@@ -97,8 +120,8 @@ def naive(network: PoreNetwork, direction: str, *, preset="paper", gamma: float 
         run = -np.inf if drain else np.inf
         while True:
             defender = ~invader(water)
-            eligible = _connected(network, defender, def_res) & ~def_res
-            conn = _connected(network, invader(water), inv_res)
+            eligible = reservoir_connected(network, defender, def_res) & ~def_res
+            conn = reservoir_connected(network, invader(water), inv_res)
             cand = conn[src] & eligible[dst] & np.isfinite(thr)
             if not cand.any():
                 break
@@ -114,7 +137,7 @@ def naive(network: PoreNetwork, direction: str, *, preset="paper", gamma: float 
         for level in lv:
             p = level / gamma
             defender = ~invader(water)
-            eligible = _connected(network, defender, def_res) & ~def_res
+            eligible = reservoir_connected(network, defender, def_res) & ~def_res
             hit = closure(eligible, (lambda t, p=p: t <= p) if drain else (lambda t, p=p: t >= p))
             pcs.append(level)
             ss.append(vol[intl & water].sum() / vint)
@@ -122,8 +145,8 @@ def naive(network: PoreNetwork, direction: str, *, preset="paper", gamma: float 
     air = ~water
     return {"pc": np.array(pcs), "saturation": np.array(ss), "water": water,
             "pore_pc": pore_pc,
-            "trapped_water": water & ~_connected(network, water, bottom),
-            "trapped_air": air & ~_connected(network, air, top)}
+            "trapped_water": water & ~reservoir_connected(network, water, bottom),
+            "trapped_air": air & ~reservoir_connected(network, air, top)}
 
 
 # --------------------------------------------------------------------------- sweeps protocol
@@ -269,3 +292,134 @@ def naive_sweeps(network: PoreNetwork, direction: str, levels, *, preset="paper"
         ss.append(vol[counted & water].sum() / vint)
     return {"pc": lv, "saturation": np.array(ss), "water": water, "flags": flags,
             "pore_pc": pore_pc}
+
+
+# --------------------------------------------------------------------------- Yade's step loop
+def reachable(n_units: int, sources: np.ndarray, edge_src: np.ndarray, edge_dst: np.ndarray,
+              edge_mask: np.ndarray) -> np.ndarray:
+    """Units reachable from `sources` along directed edges (scipy breadth-first search).
+
+    Parameters
+    ----------
+    n_units : int
+        Number of units M.
+    sources : (M,) bool
+        Start units (reachable themselves).
+    edge_src, edge_dst : (E,) int
+        Directed edges edge_src[k] -> edge_dst[k] (unit indices).
+    edge_mask : (E,) bool
+        The edges that may be followed.
+
+    Returns
+    -------
+    (M,) bool
+        Every unit joined to a source by a path of followed edges, the sources included.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    m = int(n_units)
+    sources = np.asarray(sources, dtype=bool)
+    edge_mask = np.asarray(edge_mask, dtype=bool)
+    # one extra node m, linked to every source: one search from it finds them all
+    u = np.concatenate([np.full(int(sources.sum()), m), np.asarray(edge_src)[edge_mask]])
+    v = np.concatenate([np.flatnonzero(sources), np.asarray(edge_dst)[edge_mask]])
+    g = coo_matrix((np.ones(u.size, np.int8), (u, v)), shape=(m + 1, m + 1)).tocsr()
+    order = breadth_first_order(g, m, directed=True, return_predecessors=False)
+    out = np.zeros(m + 1, dtype=bool)
+    out[order] = True
+    return out[:m]
+
+
+def yade_steps(network: PoreNetwork, levels_drainage, levels_imbibition,
+               preset: str | Convention = "paper", *, gamma: float = 0.072,
+               closed: np.ndarray | None = None,
+               air_trapping: bool = True) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Primary drainage then main imbibition as Yade's TwoPhaseFlowEngine runs them.
+
+    An emulator of ``TwoPhaseFlowEngine::invasion1`` (Yade, pkg/pfv/TwoPhaseFlowEngine.cpp,
+    2014-2016; the code of Sweijen et al. 2016), written with scipy graph searches,
+    independently of the heap / union-find engine of `granpore.invasion`. At each Pc level
+    every unit reachable from the invading phase's reservoir-connected units through
+    invadable throats is invaded at once (``invasionSingleCell``, recursive; trapped clusters
+    of the invading phase merge when reached); then reservoir connectivity is recomputed
+    through every open throat, whatever its entry pressure (``WResRecursion`` /
+    ``NWResRecursion``), and the rest is trapped (``checkTrap``); a trapped cluster is never
+    invaded again. Zero-radius throats neither invade nor link (as in `granpore.invasion`).
+    With nothing closed and air trapping on, this is the step protocol
+    (``drainage(net, pc=levels)`` then ``imbibition(..., pc=levels)``) and must give the same
+    saturations.
+
+    Parameters
+    ----------
+    network : PoreNetwork
+        The network; reservoirs ``pore_top`` (air) and ``pore_bottom`` (water).
+    levels_drainage, levels_imbibition : array_like of float
+        Capillary pressures [Pa] of the drainage levels (in the order run, normally
+        ascending) and of the imbibition levels (normally descending).
+    preset : str or Convention, default 'paper'
+        Entry criteria (`granpore.invasion.conventions.directed_thresholds`).
+    gamma : float, default 0.072
+        Surface tension [N/m]; levels are compared with thresholds in Pc / gamma [1/m].
+    closed : (T,) bool, optional
+        Throats closed to invasion that still link a phase in the trapping check (Yade's
+        negative radii of facets with a wall vertex).
+    air_trapping : bool, default True
+        False: air is never trapped (all air counts as connected to its reservoir).
+
+    Returns
+    -------
+    dict
+        ``{"drainage": (levels [Pa], S), "imbibition": (levels [Pa], S)}``, S the water
+        saturation [-] of the internal units (``pore_internal``, volume-weighted) after each
+        level.
+
+    References
+    ----------
+    Sweijen, Nikooee, Hassanizadeh & Chareyre (2016), Transport in Porous Media
+    113:207-226; Yade, TwoPhaseFlowEngine (Chareyre et al.), https://yade-dem.org.
+    """
+    from .conventions import directed_thresholds
+
+    conv = get_convention(preset)
+    m, tp = network.n_pores, network.throat_pores
+    top, bottom = network.pore_top, network.pore_bottom
+    fixed = top | bottom
+    nt = len(tp)
+    eu = np.concatenate([tp[:, 0], tp[:, 1]])
+    ev = np.concatenate([tp[:, 1], tp[:, 0]])
+    et = np.concatenate([np.arange(nt), np.arange(nt)])
+    thr_d = directed_thresholds(network, conv, "drainage", ev, et)     # Pc / gamma [1/m]
+    thr_i = directed_thresholds(network, conv, "imbibition", ev, et)
+    shut = np.zeros(nt, dtype=bool) if closed is None else np.asarray(closed, dtype=bool)
+    ok = ~shut[et] & (network.throat_radius[et] > 0)
+    inside, vol = network.pore_internal, network.pore_volume
+
+    def sat(w):
+        return float(vol[inside & w].sum() / vol[inside].sum())
+
+    def connected(w):
+        res_a = reservoir_connected(network, ~w, top) if air_trapping else ~w
+        return reservoir_connected(network, w, bottom), res_a
+
+    water = ~top
+    out = {}
+    for proc, levels in (("drainage", levels_drainage), ("imbibition", levels_imbibition)):
+        res_w, res_a = connected(water)
+        s = []
+        for pc in levels:
+            k = pc / gamma          # compared in Pc / gamma, as granpore.invasion does
+            if proc == "drainage":
+                target = water & res_w & ~fixed           # untrapped water
+                merge = ~water & ~res_a & ~fixed          # trapped air rejoins
+                em = ok & ((target[ev] & (thr_d <= k)) | merge[ev])
+                water = water & ~reachable(m, res_a, eu, ev, em)
+            else:
+                target = ~water & res_a & ~fixed          # untrapped air
+                merge = water & ~res_w & ~fixed           # trapped water rejoins
+                em = ok & ((target[ev] & (thr_i >= k)) | merge[ev])
+                water = water | reachable(m, res_w, eu, ev, em)
+            res_w, res_a = connected(water)
+            s.append(sat(water))
+        out[proc] = (np.asarray(levels, dtype=float), np.asarray(s))
+    return out
