@@ -36,6 +36,7 @@ def _umask() -> int:
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` atomically (`atomic_path`)."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
 

@@ -1,5 +1,7 @@
 """Output folders: checked before any work, written all at once, and cleaned of exactly what
-an earlier run of granpore wrote there.
+an earlier run of granpore wrote there. Single files are written atomically with
+`atomic_path`, `write_text` and `write_json` (a temporary name in the same folder, then a
+rename), the helpers every part of granpore and its workflow scripts use.
 
 `check_output_dir` refuses an ``--out`` that is a file, lies under a file or cannot be written,
 before anything is computed. `staged_output` gives a hidden staging folder inside the output
@@ -24,7 +26,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
+from ._atomic import atomic_path, jsonable, write_json, write_text
 from .errors import GranporeError
+
+# the atomic writers (temporary name in the same folder, then rename) are public here
+__all__ = ["MANIFEST_NAME", "OutputError", "atomic_path", "check_output_dir", "jsonable",
+           "staged_output", "write_json", "write_text"]
 
 MANIFEST_NAME = ".granpore_manifest.json"
 STAGING_PREFIX = ".granpore-staging."
@@ -100,7 +107,6 @@ def commit(staging: Path, out: Path) -> list[str]:
         p = out / rel
         if _safe_relative(rel) and p.is_file() and not p.is_symlink():
             p.unlink()
-    from ._atomic import write_json
 
     write_json(out / MANIFEST_NAME, {"written_by": "granpore", "time": time.time(),
                                      "files": new})

@@ -20,7 +20,6 @@ import pytest
 
 from granpore.packing import dem_protocol as dp
 from granpore.packing.dem_protocol import (
-    CompactionController,
     DEMError,
     DEMSettings,
     DEMState,
@@ -288,10 +287,6 @@ def test_stalled_forces_with_a_small_time_step_wait_then_report_the_budget():
         run_protocol(sim, st)
     assert sim.tc_calls >= 2 and exc.value.step == st.max_steps
     assert exc.value.phase == "equilibrium"
-
-
-def test_controller_keeps_the_old_loop_name_for_scripts():
-    assert dp.Loop is CompactionController
 
 
 def test_lammps_script_gets_the_controllers_friction_schedule(tmp_path):

@@ -10,7 +10,6 @@ import argparse
 import math
 import os
 import platform
-import sys
 import time
 from collections.abc import Iterable, Sequence
 from contextlib import contextmanager
@@ -19,12 +18,10 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from granpore._atomic import atomic_path, write_json  # noqa: E402
+from granpore.outputs import atomic_path, write_json  # noqa: E402
 
 DPI = 110  # committed figures: small PNGs
 
@@ -74,9 +71,8 @@ def packing_and_network(scene, cache, *, region: str = "internal", retry_walls: 
     packed, packing, network, info) with info: cached flags, wall times, target note.
     """
     import json
-    import re
 
-    from granpore.packing.lammps_driver import TargetUnreachable
+    from granpore.packing.dem_protocol import TargetUnreachable
     from granpore.pipeline import get_network, get_packing
 
     info: dict[str, Any] = {"porosity_requested": scene.packing["porosity"], "retargeted": False}
@@ -90,10 +86,10 @@ def packing_and_network(scene, cache, *, region: str = "internal", retry_walls: 
     try:
         pk, hit = get_packing(scene, cache)
     except TargetUnreachable as exc:
-        m = re.search(r"porosity ([0-9.]+) reached with friction 0", str(exc))
-        if not (retry_walls and m and scene.packing["boundary"] == "walls"):
+        loose = exc.reason == "loose_at_zero_friction" and exc.porosity_reached is not None
+        if not (retry_walls and loose and scene.packing["boundary"] == "walls"):
             raise
-        target = round(float(m.group(1)) + WALLS_RETRY_MARGIN, 4)
+        target = round(round(exc.porosity_reached, 4) + WALLS_RETRY_MARGIN, 4)
         log(f"    walls: {exc}; retrying at porosity {target}")
         memo[key] = target
         memo_path.parent.mkdir(parents=True, exist_ok=True)

@@ -44,19 +44,17 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
 import granpore.material_law as _law  # noqa: E402
-from granpore._atomic import atomic_path, write_json  # noqa: E402
+from granpore.outputs import atomic_path, write_json  # noqa: E402
 from granpore.scene import Scene  # noqa: E402
 
 SWEEP_FULL = ROOT / "data" / "sweeps" / "agm_sweep.toml"
@@ -124,42 +122,23 @@ def master_curve(points: list[tuple[np.ndarray, np.ndarray]]) -> dict:
 # --------------------------------------------------------------------------- calibration
 def calibrate_point(base: Scene, pressure: float, seed: int, boundary: str, n: int,
                     max_steps: int | None = None) -> dict:
-    """Porosity at `pressure` with friction 50 deg and then 0 deg (one LAMMPS run; DEMError
-    if it does not settle within max_steps, default the scene's packing.max_steps)."""
-    from granpore.packing.dem_protocol import Loop, derive_settings
-    from granpore.packing.lammps_driver import Sim, initial_cloud, write_data
+    """Porosity at `pressure` with friction 50 deg and then 0 deg (one LAMMPS run,
+    granpore.packing.calibration.calibrate_pressure; DEMError if it does not settle within
+    max_steps, default the scene's packing.max_steps)."""
+    from granpore.packing.calibration import calibrate_pressure
 
     ch = {"packing.pressure": float(pressure), "seed": int(seed),
           "packing.n_particles": int(n), "packing.boundary": boundary}
     if max_steps:
         ch["packing.max_steps"] = int(max_steps)
-    sc = base.replace(**ch)
-    radii = sc.sample_radii()
-    st = derive_settings(sc, radii)
-    x, lo, hi = initial_cloud(st)
-    t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="granpore_cal_") as wd:
-        wd = Path(wd)
-        write_data(wd / "cloud.data", x, radii, st.density, lo, hi)
-        sim = Sim(st, wd / "cloud.data", wd, None)
-        try:
-            loop = Loop(sim, st)
-            s = loop.final(loop.compress())
-            pk = sim.packing()
-            phi50, void50, z50 = s.porosity_nominal, pk.void_porosity(), s.coordination
-            ov50 = sim.mean_overlap_ratio()
-            loop.mu = 0.0
-            sim.set_friction(0.0)
-            s = loop.final(loop.settle(strict=False))
-            pk = sim.packing()
-            phi0, void0, z0 = s.porosity_nominal, pk.void_porosity(), s.coordination
-            ov0 = sim.mean_overlap_ratio()
-        finally:
-            sim.close()
+    cal = calibrate_pressure(base.replace(**ch))
+    mu50, mu0 = cal.initial, cal.frictionless
     return {"boundary": boundary, "pressure_pa": float(pressure), "seed": int(seed), "n": int(n),
-            "phi50_nominal": phi50, "phi50_void": void50, "z50": z50, "overlap50": ov50,
-            "phi0_nominal": phi0, "phi0_void": void0, "z0": z0, "overlap0": ov0,
-            "steps": loop.steps, "wall_s": time.perf_counter() - t0}
+            "phi50_nominal": mu50.porosity_nominal, "phi50_void": mu50.porosity_void,
+            "z50": mu50.coordination, "overlap50": mu50.mean_overlap_ratio,
+            "phi0_nominal": mu0.porosity_nominal, "phi0_void": mu0.porosity_void,
+            "z0": mu0.coordination, "overlap0": mu0.mean_overlap_ratio,
+            "steps": cal.steps, "wall_s": cal.wall_time_s}
 
 
 def interp_logp(cal, boundary: str, column: str, p) -> np.ndarray:
@@ -464,9 +443,9 @@ def collapse_points(df, pc_steps: int = 100):
 
 def load_curve(path: Path):
     """A Curve saved by the pipeline (OUT/scenes/<hash>/curves/<process>.npz)."""
-    from granpore.pipeline import _load_curves
+    from granpore.invasion import Curve
 
-    return _load_curves(path.parent)[path.stem]
+    return Curve.load(path)
 
 
 def mean_table(df):

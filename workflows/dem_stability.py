@@ -22,10 +22,8 @@ import math
 import os
 import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from granpore.packing.lammps_driver import DEMError, make_packing  # noqa: E402
 from granpore.scene import from_dict  # noqa: E402

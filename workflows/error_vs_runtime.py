@@ -80,11 +80,10 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from granpore._atomic import atomic_path, write_json, write_text  # noqa: E402
+from granpore.outputs import atomic_path, write_json, write_text  # noqa: E402
 from granpore.scene import Scene, load_scene  # noqa: E402
 
 BASE_SCENE = ROOT / "data" / "scenes" / "agm_phi030_q20.toml"
@@ -250,7 +249,7 @@ def _pc_study(scene: Scene, net, event_curves: dict, protocol_steps: list,
               fit_samples: list) -> dict[str, Any]:
     """Step protocol with n levels and fits with n samples, on one network."""
     from granpore.invasion import run_processes
-    from granpore.pipeline import _expanded, convention
+    from granpore.pipeline import convention
     from granpore.vangenuchten import fit_van_genuchten
 
     inv, procs = scene.invasion, scene.invasion["processes"]
@@ -261,7 +260,7 @@ def _pc_study(scene: Scene, net, event_curves: dict, protocol_steps: list,
         out["reference"][p] = _fit_dict(f, event_curves[p])
     for n in protocol_steps:
         t, c = time.perf_counter(), time.process_time()
-        cs = run_processes(net, _expanded(procs), gamma=inv["surface_tension"],
+        cs = run_processes(net, procs, gamma=inv["surface_tension"],
                            preset=convention(scene), protocol="steps", pc_steps=int(n))
         ti, ci = time.perf_counter() - t, time.process_time() - c
         t, c = time.perf_counter(), time.process_time()

@@ -27,11 +27,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from _common import (  # noqa: E402
+import numpy as np
+import pandas as pd
+from _common import (
     Timer,
     base_parser,
     cost_summary,
@@ -51,7 +49,7 @@ from _common import (  # noqa: E402
     write_metadata,
     write_table,
 )
-from hostun_validation import (  # noqa: E402
+from hostun_validation import (
     E_MAIN,
     EXPERIMENT,
     PRESETS,

@@ -42,11 +42,11 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from granpore._atomic import atomic_path, write_json  # noqa: E402
+from granpore.outputs import atomic_path, write_json  # noqa: E402
+from granpore.periodic import minimum_image  # noqa: E402
 from granpore.psd import swelling_factor  # noqa: E402
 from granpore.scene import Scene, load_scene  # noqa: E402
 
@@ -181,12 +181,12 @@ def rebuilt(ref, s: float, scene: Scene):
     """Network and curves computed from scratch on the scaled reference packing."""
     from granpore.invasion import run_processes
     from granpore.network.build import build_network
-    from granpore.pipeline import _expanded, convention
+    from granpore.pipeline import convention
 
     pk = ref.packing.scaled(s)
     net = build_network(pk, pore_radius=True,
                         saturation_region=scene.network["saturation_region"])
-    curves = run_processes(net, _expanded(list(PROCS)),
+    curves = run_processes(net, list(PROCS),
                            gamma=scene.invasion["surface_tension"], preset=convention(scene),
                            protocol=scene.invasion["protocol"],
                            pc_steps=scene.invasion["pc_steps"])
@@ -298,8 +298,7 @@ def run(out: Path, quick: bool, seeds: list[int], phi: float, q0: float, q: floa
                 e[f"{proc.split('_')[1]}_{k}"] = v
         # same-seed trajectory: is the direct packing the scaled reference packing?
         pa, pb = res[q0].packing.scaled(s), res[q].packing
-        dx = pb.positions - pa.positions
-        dx -= np.round(dx / pb.lengths) * pb.lengths
+        dx = minimum_image(pb.positions - pa.positions, pb.lengths, pb.periodic)
         e["same_seed_max_shift_over_mean_radius"] = float(np.max(np.linalg.norm(dx, axis=1))
                                                           / pb.radii.mean())
         e["same_seed_box_ratio_over_s"] = float(pb.lengths[0] / pa.lengths[0])

@@ -32,8 +32,8 @@ main drainage) and fits each. Checks per case:
   S > 0.5 just below it, S < 0.1 just above it, no event above it (water trapped inside the
   burst at Pc_w stays: the event curve checks trapping after every event).
 Outcome: 'converged' (every stage ran, every check passed), 'clear error' (a granpore error
-with its message: DEMError, TargetUnreachable, SceneError, NetworkError, PackingError,
-FitError) or 'FAILURE' (a failed check, or any other exception).
+with its message: any granpore.GranporeError, e.g. DEMError, TargetUnreachable, SceneError,
+NetworkError, PackingError, FitError) or 'FAILURE' (a failed check, or any other exception).
 Outputs in --out: stability.csv, stability.md, stability_cost.png (DEM cost against E with and
 without density scaling), runs.json (every case, every number, the run metadata).
 """
@@ -41,7 +41,6 @@ without density scaling), runs.json (every case, every number, the run metadata)
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import os
 import platform
@@ -54,11 +53,11 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from granpore._atomic import atomic_path, write_json, write_text  # noqa: E402
+from granpore import GranporeError  # noqa: E402
+from granpore.outputs import atomic_path, write_json, write_text  # noqa: E402
 from granpore.scene import load_scene  # noqa: E402
 
 BASE_SCENE = ROOT / "data" / "scenes" / "agm_phi030_q20.toml"
@@ -179,6 +178,7 @@ def _bimodal_rsa(r: float, n_small: int, n_big: int):
     outside the big ones (small-small overlaps allowed, as in a soft packing)."""
     from granpore.network.testing import rsa_packing
     from granpore.packing.core import Packing
+    from granpore.periodic import minimum_image
 
     big = 10.0 * r
     vol = 4.0 / 3.0 * math.pi * (n_big * big**3 + n_small * r**3)
@@ -189,7 +189,7 @@ def _bimodal_rsa(r: float, n_small: int, n_big: int):
     while len(small) < n_small:
         cand = rng.random((4 * n_small, 3)) * side
         d = cand[:, None, :] - p_big.positions[None]
-        d -= side * np.round(d / side)
+        d = minimum_image(d, np.full(3, side), True)
         free = np.all(np.einsum("ijk,ijk->ij", d, d) > (big + r) ** 2, axis=1)
         small = np.vstack([small, cand[free]])
     x = np.vstack([p_big.positions, small[:n_small]])
@@ -209,6 +209,7 @@ def _hidden(r: float, n: int, n_hidden: int):
     centre, radius 0.4 R): each is inside its host, its power cell is empty."""
     from granpore.network.testing import random_packing
     from granpore.packing.core import Packing
+    from granpore.periodic import wrap
 
     p = random_packing(n, porosity=0.35, mean_radius=r, seed=11)
     rng = np.random.default_rng(12)
@@ -216,7 +217,7 @@ def _hidden(r: float, n: int, n_hidden: int):
     u = rng.normal(size=(n_hidden, 3))
     u /= np.linalg.norm(u, axis=1)[:, None]
     x = p.positions[host] + 0.3 * p.radii[host, None] * u
-    x = p.lower + np.mod(x - p.lower, p.lengths)
+    x = wrap(x, p.lower, p.upper, p.periodic)
     return Packing(np.vstack([p.positions, x]), np.concatenate([p.radii, 0.4 * p.radii[host]]),
                    p.lower, p.upper, p.periodic, {"source": "stability:hidden"})
 
@@ -232,33 +233,6 @@ def _blown_up(r: float, n: int, factor: float):
                    {"source": f"stability:radii x{factor}"})
 
 
-# ------------------------------------------------------------------------ instrumentation
-@contextlib.contextmanager
-def capture_final_state():
-    """Record the DEM's final State (kinetic energy) by wrapping the protocol the driver runs
-    (lammps_driver.run_protocol); the packing metadata does not carry it."""
-    from granpore.packing import lammps_driver as drv
-
-    box: dict[str, Any] = {}
-    orig = drv.run_protocol
-
-    def wrapped(sim, st, progress=None):
-        state, rep = orig(sim, st, progress)
-        box["state"] = state
-        box["settings"] = st
-        return state, rep
-
-    drv.run_protocol = wrapped
-    try:
-        yield box
-    finally:
-        drv.run_protocol = orig
-
-
-CLEAR_ERRORS = ("DEMError", "TargetUnreachable", "SceneError", "NetworkError", "PackingError",
-                "FitError", "PSDError")
-
-
 def mc_void_fraction(pk, n: int, seed: int = 0) -> tuple[float, float]:
     """Independent Monte Carlo void fraction (value, standard error) of the box of a periodic
     or walled packing: random points in the box, each marked solid if inside any ball (a k-d
@@ -266,15 +240,16 @@ def mc_void_fraction(pk, n: int, seed: int = 0) -> tuple[float, float]:
     for any radii)."""
     from scipy.spatial import cKDTree
 
+    from granpore.periodic import tree_coords
+
     rng = np.random.default_rng(seed)
     L = pk.lengths
     y = rng.random((n, 3)) * L
     per = np.array(pk.periodic)
     x = pk.positions - pk.lower
     if per.all():
-        tree = cKDTree(y, boxsize=L)
-        x = np.mod(x, L)
-        x = np.where(x >= L, 0.0, x)
+        x, box, _ = tree_coords(pk.positions, pk.lower, L, pk.periodic, 0.0)
+        tree = cKDTree(y, boxsize=box)
     elif not per.any():
         tree = cKDTree(y)
     else:
@@ -302,7 +277,7 @@ def run_case(case: Case, base) -> dict[str, Any]:
     except Exception as exc:
         name = type(exc).__name__
         row["message"] = f"{name}: {str(exc).splitlines()[0] if str(exc) else ''}"[:300]
-        if name in CLEAR_ERRORS and not row["failed"]:
+        if isinstance(exc, GranporeError) and not row["failed"]:
             row["outcome"] = "clear error"
         else:
             row["outcome"] = "FAILURE"
@@ -331,12 +306,11 @@ def _run_case(case: Case, base, row: dict) -> None:
         row["n_requested"] = scene.packing["n_particles"]
         row["stage"] = "packing"
         t = time.perf_counter()
-        with capture_final_state() as box:
-            pk = make_packing(scene)
+        pk = make_packing(scene)
         row["packing_s"] = time.perf_counter() - t
         m = pk.metadata
-        st = box.get("state")
-        sett = box.get("settings")
+        final = m.get("final_state") or None        # the DEM's last state and its settings
+        overlap_estimate = (m.get("dem_settings") or {}).get("overlap_ratio_estimate")
         row.update(steps=m["steps"], timestep=m["timestep"], density_scaling=m["density_scaling"],
                    pressure=m["pressure"], pressure_target=m["pressure_target"],
                    unbalanced=m["unbalanced_force"], porosity_nominal=m["porosity_nominal"],
@@ -355,9 +329,10 @@ def _run_case(case: Case, base, row: dict) -> None:
                    "pressure_tolerance"], m["pressure"] / m["pressure_target"] - 1)
         _check(row, "unbalanced force below threshold",
                m["unbalanced_force"] <= scene.packing["unbalanced_force"], m["unbalanced_force"])
-        if st is not None:
-            ke = float(st.kinetic_energy)
-            scale = abs(st.pressure) * st.volume * (sett.overlap_ratio_estimate if sett else 1)
+        if final is not None:
+            ke = math.nan if final["kinetic_energy"] is None else float(final["kinetic_energy"])
+            scale = (abs(final["pressure"]) * final["volume"]
+                     * (overlap_estimate if overlap_estimate is not None else 1))
             row["kinetic_energy"] = ke
             row["kinetic_energy_rel"] = ke / scale if scale > 0 else math.nan
             _check(row, "kinetic energy finite", math.isfinite(ke), ke)

@@ -36,11 +36,9 @@ import time
 import tomllib
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from _common import (  # noqa: E402
+import numpy as np
+import pandas as pd
+from _common import (
     ROOT,
     Timer,
     base_parser,
@@ -58,10 +56,10 @@ from _common import (  # noqa: E402
     write_table,
 )
 
-from granpore.invasion import SWITCHES, Convention, SweepSwitches, run_processes  # noqa: E402
-from granpore.invasion.conventions import get_convention  # noqa: E402
-from granpore.invasion.sweeps import counted_units, edge_arrays  # noqa: E402
-from granpore.pipeline import stage_keys  # noqa: E402
+from granpore.invasion import SWITCHES, Convention, SweepSwitches, run_processes
+from granpore.invasion.conventions import get_convention
+from granpore.invasion.sweeps import counted_units, edge_arrays
+from granpore.pipeline import stage_keys
 
 # the paper code's criteria: gamma / r, inscribed throat radius, throat test then body test
 CODE = Convention("code", 1.0, "inscribed", 1.0, "max")

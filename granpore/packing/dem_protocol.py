@@ -835,7 +835,3 @@ def _guess_pressure(loop: CompactionController) -> str:
                 f"{AUTO_MAX_PRESSURE_RATIO * st.youngs_modulus:.3g} Pa: too stiff for this "
                 "target")
     return f"~{p:.3g} Pa"
-
-
-# the old name, still used by workflows/agm_sweep.py (calibrate_point)
-Loop = CompactionController

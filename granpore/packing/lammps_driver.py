@@ -44,8 +44,8 @@ from .dem_protocol import (
     run_protocol,
 )
 
-__all__ = ["DEMError", "TargetUnreachable", "make_packing", "lammps_version", "inputs_dir",
-           "static_state"]
+__all__ = ["DEMError", "LammpsSimulation", "TargetUnreachable", "inputs_dir", "lammps_version",
+           "make_packing", "static_state", "write_initial_cloud"]
 
 log = logging.getLogger("granpore.dem")
 
@@ -301,10 +301,6 @@ class LammpsSimulation:
         self.lmp.close()
 
 
-# the old name, still used by workflows/agm_sweep.py (calibrate_point)
-Sim = LammpsSimulation
-
-
 def _translate(exc: Exception, st: DEMSettings) -> DEMError:
     msg = str(exc).strip()
     for key, hint in _ERROR_HINTS:
@@ -465,6 +461,17 @@ def initial_cloud(settings: DEMSettings) -> tuple[np.ndarray, np.ndarray, np.nda
     return x, np.zeros(3), np.full(3, side)
 
 
+def write_initial_cloud(scene, path: str | Path) -> DEMSettings:
+    """The DEM set-up of a scene: its radii (`Scene.sample_radii`), the derived settings
+    (`dem_protocol.derive_settings`) and the deterministic loose cloud (`initial_cloud`),
+    written to `path` as a LAMMPS data file. Returns the settings (SI units)."""
+    radii = scene.sample_radii()
+    st = derive_settings(scene, radii)
+    x, lo, hi = initial_cloud(st)
+    write_data(Path(path), x, radii, st.density, lo, hi)
+    return st
+
+
 def make_packing(scene, *, progress: Callable[[dict], None] | None = None,
                  workdir: str | Path | None = None, nprocs: int = 1) -> Packing:
     """Compact the scene's spheres in LAMMPS to its target porosity, in equilibrium under
@@ -496,7 +503,10 @@ def make_packing(scene, *, progress: Callable[[dict], None] | None = None,
     Packing
         Positions [m] wrapped into the box; `metadata` is the run report (porosities nominal
         and void, pressure [Pa], unbalanced force, coordination, steps, time step [s],
-        friction schedule stages, LAMMPS version, wall time [s], ...).
+        friction schedule stages, LAMMPS version, wall time [s], ...), with the controller's
+        final state (``final_state``: pressure [Pa], unbalanced force, kinetic energy [J],
+        box volume [m^3], ...) and every derived DEM setting (``dem_settings``,
+        `dem_protocol.DEMSettings.report`).
 
     Raises
     ------
@@ -517,9 +527,6 @@ def make_packing(scene, *, progress: Callable[[dict], None] | None = None,
     t0 = time.perf_counter()
     if not isinstance(nprocs, int) or nprocs < 1:
         raise ValueError(f"nprocs: {nprocs!r}, allowed an integer >= 1")
-    radii = scene.sample_radii()
-    st = derive_settings(scene, radii)
-    x, lo, hi = initial_cloud(st)
     tmp = None
     if workdir is None:
         tmp = tempfile.TemporaryDirectory(prefix="granpore_dem_")
@@ -529,7 +536,7 @@ def make_packing(scene, *, progress: Callable[[dict], None] | None = None,
         wd.mkdir(parents=True, exist_ok=True)
     try:
         datafile = wd / "initial.data"
-        write_data(datafile, x, radii, st.density, lo, hi)
+        st = write_initial_cloud(scene, datafile)
         write_variables(wd / "granpore_variables.in", st, datafile)
         logfile = str(wd / "log.lammps") if workdir is not None else None
         if nprocs == 1:
@@ -574,6 +581,15 @@ def write_variables(path: Path, settings: DEMSettings, datafile: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def _final_state(state: DEMState) -> dict[str, float]:
+    """The controller's last DEMState for the run report (SI units)."""
+    return {"pressure": state.pressure, "unbalanced": state.unbalanced,
+            "porosity_nominal": state.porosity_nominal,
+            "pressure_virial": state.pressure_virial,
+            "coordination_lammps": state.coordination,
+            "kinetic_energy": state.kinetic_energy, "volume": state.volume}
+
+
 def _run_serial(st, datafile, wd, logfile, progress, rank: int = 0):
     sim = LammpsSimulation(st, datafile, wd, logfile, rank)
     try:
@@ -581,11 +597,7 @@ def _run_serial(st, datafile, wd, logfile, progress, rank: int = 0):
         packing = sim.packing()
         rep["lammps_version"] = int(sim.lmp.version())
         rep["lammps_loop_time_s"] = sim.loop_time
-        rep["final_state"] = {"pressure": state.pressure, "unbalanced": state.unbalanced,
-                              "porosity_nominal": state.porosity_nominal,
-                              "pressure_virial": state.pressure_virial,
-                              "coordination_lammps": state.coordination,
-                              "kinetic_energy": state.kinetic_energy}
+        rep["final_state"] = _final_state(state)
     finally:
         sim.close()
         (wd / "stage.restart").unlink(missing_ok=True)
@@ -654,6 +666,9 @@ def _report(scene, st: DEMSettings, packing: Packing, rep: dict, wall: float,
         "scene_hash": scene.hash(),
         "converged": bool(rep.get("converged")),
         "stages": rep.get("stages", []),
+        # the controller's last DEMState (SI; volume [m^3] of the box) and its DEMSettings
+        "final_state": final,
+        "dem_settings": st.report(),
     }
     return jsonable(meta)
 
@@ -743,11 +758,7 @@ def _worker(spec_path: str) -> int:
         packing = sim.packing()
         rep["lammps_version"] = int(sim.lmp.version())
         rep["lammps_loop_time_s"] = sim.loop_time
-        rep["final_state"] = {"pressure": state.pressure, "unbalanced": state.unbalanced,
-                              "porosity_nominal": state.porosity_nominal,
-                              "pressure_virial": state.pressure_virial,
-                              "coordination_lammps": state.coordination,
-                              "kinetic_energy": state.kinetic_energy}
+        rep["final_state"] = _final_state(state)
         if rank == 0:
             np.savez(wd / "dem_result.npz", positions=packing.positions, radii=packing.radii,
                      lower=packing.lower, upper=packing.upper)
