@@ -1,10 +1,15 @@
 """Measured retention data against models and simulations: `fit_measured` (every branch x model,
 best by AICc, fits.json, figure) and `compare_scene` (a scene's simulated fits against the
 measured points and their fits, for `run_scene(..., compare=...)`).
+
+Simulated curves against each other (realisations, box sizes, protocols): `pc_grid` (common
+Pc levels), `mean_curve` (mean and spread of several curves at those levels) and
+`curve_distance` (the largest saturation gap between two curves).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -223,3 +228,66 @@ def _f(v):
         return None
     v = float(v)
     return v if np.isfinite(v) else None
+
+
+# --------------------------------------------------------------------------- curve vs curve
+def pc_grid(curves: Iterable, n: int = 200) -> np.ndarray:
+    """Common capillary-pressure levels for several curves.
+
+    Parameters
+    ----------
+    curves : iterable of Curve
+        Curves of one process kind (drainage or imbibition).
+    n : int, default 200
+        Number of levels.
+
+    Returns
+    -------
+    (n,) ndarray
+        Pc [Pa], geometric, spanning every finite positive Pc of the curves; ascending for
+        a drainage (the first curve's direction), descending for an imbibition.
+    """
+    curves = list(curves)
+    pcs = np.concatenate([c.pc[np.isfinite(c.pc) & (c.pc > 0)] for c in curves])
+    if pcs.size == 0:
+        raise ValueError("curves: no event at a positive Pc")
+    lo, hi = float(pcs.min()), float(pcs.max())
+    lv = np.geomspace(lo, hi if hi > lo else lo * (1 + 1e-9), n)
+    return lv if curves[0].direction == "drainage" else lv[::-1].copy()
+
+
+def mean_curve(curves: Sequence, levels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and spread of several curves of one process read at common levels.
+
+    Parameters
+    ----------
+    curves : sequence of Curve
+        At least one; each is read with `Curve.sampled` (the saturation after every point
+        reached at that Pc).
+    levels : array_like
+        Pc [Pa] in process order (e.g. `pc_grid`).
+
+    Returns
+    -------
+    levels, mean, sd : ndarray
+        The levels [Pa], the mean saturation [-] and its sample standard deviation (0 for a
+        single curve).
+    """
+    lv = np.asarray(levels, dtype=np.float64)
+    if not curves:
+        raise ValueError("curves: need at least one Curve")
+    s = np.array([c.sampled(lv)[1] for c in curves])
+    sd = s.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros(lv.size)
+    return lv, s.mean(axis=0), sd
+
+
+def curve_distance(a, b, n: int = 200) -> float:
+    """The largest saturation gap max |S_a(Pc) - S_b(Pc)| [-] between two curves of the same
+    direction, read (`Curve.sampled`) at n geometric Pc levels spanning both curves' positive
+    Pc, each level between two nodes of a finer grid so that none sits on an event Pc."""
+    pcs = np.concatenate([a.pc[a.pc > 0], b.pc[b.pc > 0]])
+    lv = np.geomspace(pcs.min(), pcs.max(), n + 1)
+    lv = np.sqrt(lv[1:] * lv[:-1])      # between grid nodes: no level sits on an event Pc
+    if a.direction == "imbibition":
+        lv = lv[::-1]
+    return float(np.max(np.abs(a.sampled(lv)[1] - b.sampled(lv)[1])))

@@ -11,7 +11,7 @@ import math
 import os
 import platform
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np  # noqa: E402
 
+from granpore.compare import mean_curve, pc_grid  # noqa: E402, F401 (the scripts' names)
 from granpore.outputs import atomic_path, write_json  # noqa: E402
 
 DPI = 110  # committed figures: small PNGs
@@ -159,29 +160,6 @@ def write_metadata(path: str | os.PathLike, meta: dict[str, Any]) -> Path:
 
 
 # ----------------------------------------------------------------------- curves
-def mean_curve(curves: Sequence, levels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Several Curves of one process read at common Pc levels [Pa] (`Curve.sampled`):
-    returns (levels, mean S, sample sd of S; 0 for a single curve)."""
-    lv = np.asarray(levels, dtype=np.float64)
-    if not curves:
-        raise ValueError("curves: need at least one Curve")
-    s = np.array([c.sampled(lv)[1] for c in curves])
-    sd = s.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros(lv.size)
-    return lv, s.mean(axis=0), sd
-
-
-def pc_grid(curves: Iterable, n: int = 200) -> np.ndarray:
-    """n Pc levels [Pa], geometric, spanning every finite positive Pc of the curves; in the
-    direction of the first curve's process (ascending for drainage)."""
-    curves = list(curves)
-    pcs = np.concatenate([c.pc[np.isfinite(c.pc) & (c.pc > 0)] for c in curves])
-    if pcs.size == 0:
-        raise ValueError("curves: no event at a positive Pc")
-    lo, hi = float(pcs.min()), float(pcs.max())
-    lv = np.geomspace(lo, hi if hi > lo else lo * (1 + 1e-9), n)
-    return lv if curves[0].direction == "drainage" else lv[::-1].copy()
-
-
 def mean_curves_frame(groups: dict, names: Sequence[str], n: int = 100):
     """Long DataFrame of mean curves: groups maps a label tuple (one value per `names`) to a
     list of Curves of one process; columns names..., pc_pa, s_mean, s_sd, realisations."""

@@ -45,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np  # noqa: E402
 
+from granpore.compare import curve_distance  # noqa: E402
 from granpore.outputs import atomic_path, write_json  # noqa: E402
 from granpore.periodic import minimum_image  # noqa: E402
 from granpore.psd import swelling_factor  # noqa: E402
@@ -85,16 +86,6 @@ def fq_law_table(qs=(5.0, 10.0, 20.0, 30.0, 40.0)) -> tuple[list[dict], dict]:
 
 
 # --------------------------------------------------------------------------- comparisons
-def curve_distance(a, b, n: int = 200) -> float:
-    """max |S_a(Pc) - S_b(Pc)| over n Pc levels spanning both curves (same direction)."""
-    pcs = np.concatenate([a.pc[a.pc > 0], b.pc[b.pc > 0]])
-    lv = np.geomspace(pcs.min(), pcs.max(), n + 1)
-    lv = np.sqrt(lv[1:] * lv[:-1])      # between grid nodes: no level sits on an event Pc
-    if a.direction == "imbibition":
-        lv = lv[::-1]
-    return float(np.max(np.abs(a.sampled(lv)[1] - b.sampled(lv)[1])))
-
-
 def event_difference(a, b) -> dict:
     """Two curves of the same network event by event: same number of events, largest
     relative Pc difference, largest saturation difference, same final phases."""
