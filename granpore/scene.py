@@ -47,9 +47,9 @@ import numpy as np
 from . import psd as _psd
 from ._resources import resource_dir, shipped
 from .errors import GranporeError
+from .names import PROCESSES, PROTOCOLS
 
 DATA_DIR = resource_dir("data")   # data/ of the checkout, or granpore/data in a wheel
-PROCESSES = ("primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition")
 
 
 class SceneError(GranporeError, ValueError):
@@ -176,7 +176,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "preset, inscribed or msp",
                              "throat radius of the drainage criterion: the preset's choice, or "
                              "the inscribed circle / MS-P meniscus radius"),
-        "protocol": Key((str,), "event", lambda v: v in ("event", "steps", "sweeps"),
+        "protocol": Key((str,), "event", lambda v: v in PROTOCOLS,
                         "event, steps or sweeps",
                         "exact event curve, the paper's fixed Pc increments, or the update "
                         "scheme of the paper's code on those increments ([invasion.sweeps])"),

@@ -178,8 +178,8 @@ def _component_check(v, g, indptr, nbr, edge_open, inv, inv_group, def_res, tree
 
 
 @njit(cache=True)
-def fake_run(indptr, nbr, key, edge_open, invader0, active0, blocked0, def_res, clus, clus_ptr,
-             clus_units, hint, level_mode, limit, counters):
+def nontrapping_invasion(indptr, nbr, key, edge_open, invader0, active0, blocked0, def_res, clus,
+                         clus_ptr, clus_units, hint, level_mode, limit, counters):
     """Invasion percolation ignoring defender trapping formed during the run.
 
     invader0  (M,) initial invader phase;  active0 (M,) invader connected to its reservoir

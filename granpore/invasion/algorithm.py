@@ -11,11 +11,12 @@ unit touches it. Defender clusters cut off from their reservoir are trapped for 
 the process.
 
 Method:
-1. ``fake_run`` - heap invasion percolation that ignores defender trapping formed during the
-   run. A trapped defender cluster is enclosed by invader (or closed throats), so invading it
-   gives access to nothing new, and the true events are the fake events restricted to units
-   still connected when their group starts (Sheppard et al. 1999, J. Phys. A 32 L521).
-   The one exception: a fake-invaded (trapped) unit touching a trapped *invader* cluster
+1. ``nontrapping_invasion`` - heap invasion percolation that ignores defender trapping
+   formed during the run. A trapped defender cluster is enclosed by invader (or closed
+   throats), so invading it gives access to nothing new, and the true events are the
+   non-trapping events restricted to units still connected when their group starts
+   (Sheppard et al. 1999, J. Phys. A 32 L521). The one exception: a unit invaded only
+   because trapping is ignored (in truth trapped) touching a trapped *invader* cluster
    (main drainage: air trapped by the preceding imbibition; main imbibition: residual water)
    must not reconnect it. So before an invaded unit activates such a cluster, the run decides
    whether that unit was really invaded: a certificate walk along a reservoir tree of the
@@ -23,7 +24,8 @@ Method:
    start of the group. The search is exact when it ends within SEARCH_LIMIT units; past that
    it falls back on a hint from a previous pass (default: linked).
 2. ``reverse_trapping`` - replays the groups backwards, adding defender units to a
-   union-find, and marks which fake invasions were real (exact, whatever step 1 guessed).
+   union-find, and marks which non-trapping invasions were real (exact, whatever step 1
+   guessed).
 3. Verification: every activation is compared with the rule using step 2's exact trapping.
    The first wrong one (possible only after an inconclusive search) restarts the run from the
    exact state before it, with the hints learnt; it cannot repeat, so the loop ends.
@@ -101,7 +103,7 @@ def solve(topo: Topology, key: np.ndarray, edge_open: np.ndarray, invader0: np.n
             clus_units = np.zeros(0, dtype=np.int64)
             clus_ptr = np.zeros(1, dtype=np.int64)
         nclus = clus_ptr.size - 1
-        order, gstart, gkey, act = _engine.fake_run(
+        order, gstart, gkey, act = _engine.nontrapping_invasion(
             topo.indptr, topo.nbr, key, edge_open, invader, inv_conn, blocked, def_res, clus,
             clus_ptr, clus_units, hint, level_mode, SEARCH_LIMIT, counters)
         ok, trapped_def, real = _engine.reverse_trapping(topo.indptr, topo.nbr, edge_open,

@@ -35,14 +35,12 @@ from dataclasses import asdict
 
 import numpy as np
 
+from ..names import PROCESSES, PROTOCOLS
 from ..network.core import PoreNetwork
 from .algorithm import solve
 from .conventions import Convention, directed_thresholds, get_convention, throat_open
 from .curve import Curve, State, _check_gamma
 from .graph import labels, topology
-
-PROCESSES = ("primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition")
-PROTOCOLS = ("event", "steps", "sweeps")
 
 
 def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Convention = "paper",

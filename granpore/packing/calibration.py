@@ -170,8 +170,8 @@ def calibrate_pressure(scene, *, workdir: str | Path | None = None,
     from .lammps_driver import LammpsSimulation, write_initial_cloud
 
     if simulation is None:
-        def simulation(st, datafile, wd):
-            return LammpsSimulation(st, datafile, wd, None)
+        def simulation(settings, datafile, wd):
+            return LammpsSimulation(settings, datafile, wd, None)
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="granpore_cal_") as tmp:
