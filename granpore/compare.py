@@ -4,7 +4,8 @@ measured points and their fits, for `run_scene(..., compare=...)`).
 
 Simulated curves against each other (realisations, box sizes, protocols): `pc_grid` (common
 Pc levels), `mean_curve` (mean and spread of several curves at those levels) and
-`curve_distance` (the largest saturation gap between two curves).
+`curve_distance` (the largest saturation gap between two curves), `event_difference` (two
+curves of one network, event by event).
 """
 
 from __future__ import annotations
@@ -291,3 +292,23 @@ def curve_distance(a, b, n: int = 200) -> float:
     if a.direction == "imbibition":
         lv = lv[::-1]
     return float(np.max(np.abs(a.sampled(lv)[1] - b.sampled(lv)[1])))
+
+
+def event_difference(a, b) -> dict[str, Any]:
+    """Two curves of the same network compared event by event.
+
+    Returns
+    -------
+    dict
+        ``same_events`` (the same number of points), ``same_final_phase`` (the same final
+        phase in every unit) and, with the same number of points, ``max_rel_dPc`` (largest
+        |Pc_a / Pc_b - 1| [-]) and ``max_dS`` (largest |S_a - S_b| [-]).
+    """
+    same = a.pc.size == b.pc.size
+    out: dict[str, Any] = {"same_events": bool(same),
+                           "same_final_phase": bool(np.array_equal(a.phase_water,
+                                                                   b.phase_water))}
+    if same and a.pc.size:
+        out["max_rel_dPc"] = float(np.max(np.abs(a.pc / b.pc - 1.0)))
+        out["max_dS"] = float(np.max(np.abs(a.saturation - b.saturation)))
+    return out

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpore.compare import curve_distance, mean_curve, pc_grid
+from granpore.compare import curve_distance, event_difference, mean_curve, pc_grid
 from granpore.invasion import drainage, imbibition
 from granpore.invasion.testing import network_from_lists
 
@@ -60,3 +60,15 @@ def test_curve_distance_by_hand(chain):
     assert curve_distance(dr, doubled) == pytest.approx(2 / 3)
     assert curve_distance(doubled, dr) == pytest.approx(2 / 3)
     assert curve_distance(dr, dr) == 0.0
+
+
+def test_event_difference_by_hand(chain):
+    dr, im = chain
+    d = event_difference(dr, dr.rescaled(2 * G))
+    assert d["same_events"] and d["same_final_phase"]
+    assert d["max_rel_dPc"] == pytest.approx(0.5) and d["max_dS"] == 0.0
+    # imbibition fills 3, 2, 1 at 2g/5um, 2g/6um, 2g/7um: S 1/3, 2/3, 1 against 2/3, 1/3, 0
+    d = event_difference(dr, im)
+    assert d["same_events"] and not d["same_final_phase"]
+    assert d["max_dS"] == pytest.approx(1.0)
+    assert d["max_rel_dPc"] == pytest.approx(pc(2) / pc(7) - 1)

@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np  # noqa: E402
 
-from granpore.compare import curve_distance  # noqa: E402
+from granpore.compare import curve_distance, event_difference  # noqa: E402
 from granpore.outputs import atomic_path, write_json  # noqa: E402
 from granpore.periodic import minimum_image  # noqa: E402
 from granpore.psd import swelling_factor  # noqa: E402
@@ -86,18 +86,6 @@ def fq_law_table(qs=(5.0, 10.0, 20.0, 30.0, 40.0)) -> tuple[list[dict], dict]:
 
 
 # --------------------------------------------------------------------------- comparisons
-def event_difference(a, b) -> dict:
-    """Two curves of the same network event by event: same number of events, largest
-    relative Pc difference, largest saturation difference, same final phases."""
-    same = a.pc.size == b.pc.size
-    out = {"same_events": bool(same),
-           "same_final_phase": bool(np.array_equal(a.phase_water, b.phase_water))}
-    if same and a.pc.size:
-        out["max_rel_dPc"] = float(np.max(np.abs(a.pc / b.pc - 1.0)))
-        out["max_dS"] = float(np.max(np.abs(a.saturation - b.saturation)))
-    return out
-
-
 def network_difference(a, b, s: float = 1.0) -> dict:
     """Largest relative differences between network b and network a scaled by s (same
     topology required)."""
