@@ -10,8 +10,8 @@
 Modules: conventions (presets, thresholds), graph (adjacency, cluster labels), algorithm +
 _engine (exact O(N log N) event algorithm, numba, imported on first use), process (initial
 states, chaining, protocols), sweeps + _sweeps_engine (the sweeps protocol: the update scheme
-of the paper's code), curve (State, Curve), reference (naive oracles for tests), testing
-(synthetic networks).
+of the paper's code), curve (State, Curve), reference (naive oracles for tests, and the Yade
+step-loop emulator `yade_steps`), testing (synthetic networks).
 """
 
 from .conventions import PRESETS, Convention, get_convention
