@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from granpore import GranporeError
+
 ROOT = Path(__file__).resolve().parents[1]
 GAMMA = 0.072
 
@@ -192,6 +194,10 @@ def test_error_vs_runtime_quick_converges_with_pc_steps(evr_quick):
 KNOWN_FAILURES: set[str] = set()
 
 
+def _error_names(cls) -> set[str]:
+    return {cls.__name__}.union(*(_error_names(c) for c in cls.__subclasses__()))
+
+
 @pytest.fixture(scope="module")
 def stab_quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("stab")
@@ -207,8 +213,8 @@ def test_stability_quick_all_converged_or_clear_errors(stab_quick):
         if name in KNOWN_FAILURES:
             continue
         assert r["outcome"] in ("converged", "clear error"), (name, r.get("message"))
-        if r["outcome"] == "clear error":
-            assert r["message"].split(":")[0] in stab.CLEAR_ERRORS
+        if r["outcome"] == "clear error":   # the message names a granpore error class
+            assert r["message"].split(":")[0] in _error_names(GranporeError)
     # the DEM cases: nothing lost, at rest, on target, consistent network, monotone curves
     for r in rows.values():
         if "steps" in r and r["outcome"] == "converged":
