@@ -75,12 +75,9 @@ EXIT_SCENES_FAILED = 3
 
 
 def _run_errors() -> tuple[type[BaseException], ...]:
-    try:
-        from .packing.lammps_driver import DEMError
-
-        return (DEMError,)
-    except ImportError:
-        return ()
+    """Errors of a run that failed (a DEM that did not settle, ...): every GranporeError that
+    is not bad input; one line, no traceback, exit 1."""
+    return (GranporeError,)
 
 
 # ----------------------------------------------------------------------------- progress
