@@ -30,8 +30,9 @@ from ._atomic import atomic_path, jsonable, write_json, write_text
 from .errors import GranporeError
 
 # the atomic writers (temporary name in the same folder, then rename) are public here
-__all__ = ["MANIFEST_NAME", "OutputError", "atomic_path", "check_output_dir", "jsonable",
-           "staged_output", "write_json", "write_text"]
+__all__ = ["MANIFEST_NAME", "STAGING_PREFIX", "OutputError", "atomic_path", "check_output_dir",
+           "commit", "jsonable", "read_manifest", "remove_stale_staging", "staged_output",
+           "write_json", "write_text"]
 
 MANIFEST_NAME = ".granpore_manifest.json"
 STAGING_PREFIX = ".granpore-staging."
