@@ -29,6 +29,8 @@ import os
 import sys
 from pathlib import Path
 
+from .errors import GranporeError
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
@@ -57,7 +59,7 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     return tuple(errs)
 
 
-class UsageError(Exception):
+class UsageError(GranporeError):
     """A bad command-line value (one line naming the option, the value and what is allowed)."""
 
 
@@ -73,12 +75,9 @@ EXIT_SCENES_FAILED = 3
 
 
 def _run_errors() -> tuple[type[BaseException], ...]:
-    try:
-        from .packing.lammps_driver import DEMError
-
-        return (DEMError,)
-    except ImportError:
-        return ()
+    """Errors of a run that failed (a DEM that did not settle, ...): every GranporeError that
+    is not bad input; one line, no traceback, exit 1."""
+    return (GranporeError,)
 
 
 # ----------------------------------------------------------------------------- progress

@@ -46,15 +46,16 @@ import numpy as np
 
 from . import psd as _psd
 from ._resources import resource_dir, shipped
+from .errors import GranporeError
+from .names import PROCESSES, PROTOCOLS
 
 DATA_DIR = resource_dir("data")   # data/ of the checkout, or granpore/data in a wheel
-PROCESSES = ("primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition")
 # material keys that only the invasion uses (and the network's MS-P radii): not in the
 # packing's hash, and in the others only when not 0
 CONTACT_ANGLES = ("receding_angle_deg", "advancing_angle_deg")
 
 
-class SceneError(ValueError):
+class SceneError(GranporeError, ValueError):
     """Invalid scene (names the key, the value and what is allowed)."""
 
 
@@ -207,7 +208,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "preset, inscribed or msp",
                              "throat radius of the drainage criterion: the preset's choice, or "
                              "the inscribed circle / MS-P meniscus radius"),
-        "protocol": Key((str,), "event", lambda v: v in ("event", "steps", "sweeps"),
+        "protocol": Key((str,), "event", lambda v: v in PROTOCOLS,
                         "event, steps or sweeps",
                         "exact event curve, the paper's fixed Pc increments, or the update "
                         "scheme of the paper's code on those increments ([invasion.sweeps])"),

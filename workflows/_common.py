@@ -10,21 +10,19 @@ import argparse
 import math
 import os
 import platform
-import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from granpore._atomic import atomic_path, write_json  # noqa: E402
+from granpore.compare import mean_curve, pc_grid  # noqa: E402, F401 (the scripts' names)
+from granpore.outputs import atomic_path, write_json  # noqa: E402
 
 DPI = 110  # committed figures: small PNGs
 
@@ -74,9 +72,8 @@ def packing_and_network(scene, cache, *, region: str = "internal", retry_walls: 
     packed, packing, network, info) with info: cached flags, wall times, target note.
     """
     import json
-    import re
 
-    from granpore.packing.lammps_driver import TargetUnreachable
+    from granpore.packing.dem_protocol import TargetUnreachable
     from granpore.pipeline import get_network, get_packing
 
     info: dict[str, Any] = {"porosity_requested": scene.packing["porosity"], "retargeted": False}
@@ -90,10 +87,10 @@ def packing_and_network(scene, cache, *, region: str = "internal", retry_walls: 
     try:
         pk, hit = get_packing(scene, cache)
     except TargetUnreachable as exc:
-        m = re.search(r"porosity ([0-9.]+) reached with friction 0", str(exc))
-        if not (retry_walls and m and scene.packing["boundary"] == "walls"):
+        loose = exc.reason == "loose_at_zero_friction" and exc.porosity_reached is not None
+        if not (retry_walls and loose and scene.packing["boundary"] == "walls"):
             raise
-        target = round(float(m.group(1)) + WALLS_RETRY_MARGIN, 4)
+        target = round(round(exc.porosity_reached, 4) + WALLS_RETRY_MARGIN, 4)
         log(f"    walls: {exc}; retrying at porosity {target}")
         memo[key] = target
         memo_path.parent.mkdir(parents=True, exist_ok=True)
@@ -163,29 +160,6 @@ def write_metadata(path: str | os.PathLike, meta: dict[str, Any]) -> Path:
 
 
 # ----------------------------------------------------------------------- curves
-def mean_curve(curves: Sequence, levels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Several Curves of one process read at common Pc levels [Pa] (`Curve.sampled`):
-    returns (levels, mean S, sample sd of S; 0 for a single curve)."""
-    lv = np.asarray(levels, dtype=np.float64)
-    if not curves:
-        raise ValueError("curves: need at least one Curve")
-    s = np.array([c.sampled(lv)[1] for c in curves])
-    sd = s.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros(lv.size)
-    return lv, s.mean(axis=0), sd
-
-
-def pc_grid(curves: Iterable, n: int = 200) -> np.ndarray:
-    """n Pc levels [Pa], geometric, spanning every finite positive Pc of the curves; in the
-    direction of the first curve's process (ascending for drainage)."""
-    curves = list(curves)
-    pcs = np.concatenate([c.pc[np.isfinite(c.pc) & (c.pc > 0)] for c in curves])
-    if pcs.size == 0:
-        raise ValueError("curves: no event at a positive Pc")
-    lo, hi = float(pcs.min()), float(pcs.max())
-    lv = np.geomspace(lo, hi if hi > lo else lo * (1 + 1e-9), n)
-    return lv if curves[0].direction == "drainage" else lv[::-1].copy()
-
-
 def mean_curves_frame(groups: dict, names: Sequence[str], n: int = 100):
     """Long DataFrame of mean curves: groups maps a label tuple (one value per `names`) to a
     list of Curves of one process; columns names..., pc_pa, s_mean, s_sd, realisations."""
