@@ -18,8 +18,6 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from _common import packing_and_network, stage_cache  # noqa: E402
 from hostun_validation import fit  # noqa: E402
 from sweeps_study import HOSTUN, groups, packing_cached  # noqa: E402
