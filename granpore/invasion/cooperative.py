@@ -117,11 +117,26 @@ Thresholds that depend on neighbours' phases enter one max-heap of unit events (
 (a)-(c)) and throat events (close by (d)), keyed by kappa; lazy invalidation: an entry
 carries the version of its unit/throat and is dropped when popped stale; a phase change of
 a unit or throat re-pushes the thresholds of the units and throats sharing its edges and
-faces. Trapping stays exact with the reverse-time union-find of the present engine for air
-(events in order, clusters merged backwards). A naive relabelling oracle (a new module
-beside `invasion/reference.py`) recomputes every threshold and every air cluster after
-each event; the two must agree on random small networks with every switch on. Every switch
-off gives today's curves bit for bit. Target O(N log N); within 2x today's imbibition time.
+faces. The geometry is computed once per network and contact angle (the critical kappa of
+every criterion assumes its preconditions hold); the engine only decides which
+preconditions hold. Map throats to unit faces with `ring_geometry.throat_faces`, and give
+edges a global identity by (sphere ids, relative periodic shift).
+
+Trapping. The present engine's invasion-percolation run ignores the trapping it creates and
+repairs it by a reverse-time union-find (Sheppard et al. 1999): exact because a trapped
+defender unit, enclosed by the invader, changes nobody else's threshold. With cooperation
+that is no longer true: a unit that would have filled puts rings on its edges and water on
+its faces, raising its neighbours' thresholds, and snap-off cuts air paths. So the run must
+know trapping when each event happens: either forward (after each fill or throat closure,
+a bounded bidirectional search decides whether the air neighbours still reach the top
+reservoir; exact fall-back by relabelling) or the present engine's verify-and-restart loop
+(replay, find the first event whose unit was trapped, block it, restart from there). Either
+keeps the reverse-time union-find as the final exact check. A naive relabelling oracle (a
+new module beside `invasion/reference.py`) recomputes every threshold and every air cluster
+after each event; the two must agree on random small networks with every switch on, with
+ties resolved as today (equal thresholds form one level). Every switch off dispatches to
+today's engine, so the curves are today's bit for bit. Target O(N log N); within 2x today's
+imbibition time.
 
 References
 ----------

@@ -139,11 +139,11 @@ def _bisect(fun, lo, hi, n=_BISECT):
     return 0.5 * (lo + hi)
 
 
-def _illinois(fun, a, b, n=100, tol=1e-14):
+def _illinois(fun, a, b, n=100, tol=1e-14, ftol=1e-13):
     """Vectorised Illinois (modified regula falsi) root of fun on brackets [a, b] with
     fun(a) and fun(b) of opposite signs (elementwise; elements without a sign change are
     left at their bisection midpoint and must be masked by the caller). Superlinear; stops
-    when every bracket is below tol (relative) or after n steps."""
+    when every bracket is below tol (relative) or |fun| <= ftol, or after n steps."""
     a = np.array(a, dtype=np.float64, copy=True)
     b = np.array(b, dtype=np.float64, copy=True)
     fa, fb = fun(a), fun(b)
@@ -154,7 +154,7 @@ def _illinois(fun, a, b, n=100, tol=1e-14):
         with np.errstate(invalid="ignore", divide="ignore"):
             c = np.where(den != 0, b - fb * (b - a) / den, 0.5 * (a + b))
         lo_, hi_ = np.minimum(a, b), np.maximum(a, b)
-        c = np.where(np.isfinite(c) & (c > lo_) & (c < hi_), c, 0.5 * (a + b))
+        c = np.where(np.isfinite(c) & (c >= lo_) & (c <= hi_), c, 0.5 * (a + b))
         fc = fun(c)
         same_b = np.sign(fc) == np.sign(fb)
         # replace the end with the same sign; halve the stale end's value (Illinois)
@@ -163,7 +163,7 @@ def _illinois(fun, a, b, n=100, tol=1e-14):
         side = np.where(same_b, 1, -1).astype(np.int8)
         a, fa = a_new, fa_new
         b, fb = c, fc
-        done = (np.abs(b - a) <= tol * (1.0 + np.abs(b))) | (fc == 0) | hopeless
+        done = (np.abs(b - a) <= tol * (1.0 + np.abs(b))) | (np.abs(fc) <= ftol) | hopeless
         if np.all(done):
             break
     return b
@@ -255,6 +255,7 @@ class _EdgeRings:
     curvature at r1_end). Found by a scan of a log grid of r1, then refined."""
 
     GRID = 384
+    TABLE = 48
 
     def __init__(self, R1, R2, d, theta):
         th = _check_theta(theta)
@@ -273,6 +274,14 @@ class _EdgeRings:
         self.kappa_max, self.kappa_inf = km_o.reshape(shape), ki_o.reshape(shape)
         self.gapped = gapped_o.reshape(shape)
         self.r1_start = np.where(self.gapped, np.exp(self.log_lo), 0.0)
+        # table of asinh(kappa (R1 + R2)) along the branch: brackets for the inverse
+        t = np.linspace(0.0, 1.0, self.TABLE)
+        self.u_table = self.log_lo[..., None] + (self.log_hi - self.log_lo)[..., None] * t
+        with np.errstate(invalid="ignore"):
+            k = _kappa_valid(ring_state(self.R1[..., None], self.R2[..., None],
+                                        self.d[..., None], np.exp(self.u_table),
+                                        self.theta[..., None]))
+        self.a_table = np.arcsinh(k * (self.R1 + self.R2)[..., None])
 
     @classmethod
     def _scan(cls, R1, R2, d, th):
@@ -340,6 +349,13 @@ class _EdgeRings:
 
         sc = R1 + R2
         ks = np.arcsinh(kappa * sc)
+        # bracket from the table (asinh(kappa s) decreases along it), then Illinois
+        G = self.TABLE
+        A = np.broadcast_to(self.a_table, kappa.shape + (G,))
+        Ut = np.broadcast_to(self.u_table, kappa.shape + (G,))
+        j = np.clip(np.sum(A >= ks[..., None], axis=-1) - 1, 0, G - 2)
+        lo = np.take_along_axis(Ut, j[..., None], -1)[..., 0]
+        hi = np.take_along_axis(Ut, j[..., None] + 1, -1)[..., 0]
 
         def f(u):
             k = _kappa_valid(ring_state(R1, R2, d, np.exp(u), th))
@@ -603,20 +619,29 @@ def edge_ring_limits(X, R, theta=0.0) -> np.ndarray:
     return UnitRings(X, R, theta).kappa_max
 
 
-def _root_in_kappa(g, k_lo, k_hi, scale):
-    """The curvature in [k_lo, k_hi] where g changes sign, g > 0 (interfaces apart) at the
-    k_hi end: bisection in asinh(kappa / scale). k_hi itself where g(k_hi) <= 0 (the
-    interfaces touch as soon as both exist), NaN where g(k_lo) > 0 (not in the range)."""
+def _root_in_kappa(g, k_lo, k_hi, scale, n_scan=16):
+    """The first curvature below k_hi (the largest kappa in [k_lo, k_hi]) where g, positive
+    while the interfaces are apart, reaches 0: a scan of n_scan points in asinh(kappa/scale)
+    from the top finds the first cell with a sign change, Illinois refines it. k_hi itself
+    where g(k_hi) <= 0 (the interfaces touch as soon as both exist), NaN where g stays
+    positive down to k_lo."""
     def gg(k):
         return np.nan_to_num(g(k), nan=1.0, posinf=1.0, neginf=-1.0)
 
-    g_hi = gg(k_hi)
-    g_lo = gg(k_lo)
     s_hi = np.arcsinh(k_hi / scale)
     s_lo = np.arcsinh(k_lo / scale)
-    root = scale * np.sinh(_illinois(lambda s: gg(scale * np.sinh(s)), s_hi, s_lo))
-    out = np.where((g_hi > 0) & (g_lo <= 0), root, np.nan)
-    return np.where(g_hi <= 0, k_hi, out)
+    t = np.linspace(0.0, 1.0, n_scan)
+    grid = s_hi[..., None] + (s_lo - s_hi)[..., None] * t           # top -> bottom
+    vals = np.stack([gg(scale * np.sinh(grid[..., i])) for i in range(n_scan)], -1)
+    neg = vals <= 0
+    first = np.argmax(neg, -1)
+    found = neg.any(-1)
+    i1 = np.maximum(first, 1)
+    a = np.take_along_axis(grid, (i1 - 1)[..., None], -1)[..., 0]
+    b = np.take_along_axis(grid, i1[..., None], -1)[..., 0]
+    root = scale * np.sinh(_illinois(lambda x: gg(scale * np.sinh(x)), a, b, n=60, tol=1e-12))
+    out = np.where(found, root, np.nan)
+    return np.where(found & (first == 0), k_hi, out)
 
 
 def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np.ndarray:
@@ -767,3 +792,19 @@ def dihedral_fractions(X) -> np.ndarray:
 
     assert tuple(map(tuple, GEO_EDGES)) == EDGES
     return dihedral_angles(np.asarray(X, float)) / (2.0 * np.pi)
+
+
+def throat_faces(network) -> np.ndarray:
+    """(T, 2) local face index (FACES order) of each throat in each of its two units, found
+    by matching sphere ids; -1 where the unit has no face with exactly those ids (a wall
+    throat of a walled unit, or a unit holding two images of one sphere)."""
+    tp = network.throat_pores
+    ts = np.sort(network.throat_spheres, axis=1)
+    out = np.full(tp.shape, -1, np.int64)
+    for side in range(2):
+        ids = network.pore_spheres[tp[:, side]]
+        for f, face in enumerate(FACES):
+            fs = np.sort(ids[:, list(face)], axis=1)
+            hit = np.all(fs == ts, axis=1) & (out[:, side] < 0)
+            out[hit, side] = f
+    return out

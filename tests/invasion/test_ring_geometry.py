@@ -379,3 +379,57 @@ def test_cooperation_changes_the_filling_order():
     kc = rg.meniscus_ring_curvature(XP, RP)[0, 0]       # face 0 = the base, 3 base spheres
     assert np.allclose(kc, kcP, rtol=1e-9)
     assert np.all(np.isnan(rg.meniscus_ring_curvature(XQ, RQ)[0, 0]))
+
+
+# ------------------------------------------------------------- menisci at theta > 0
+@pytest.mark.parametrize("theta", [0.0, 0.3, 0.9])
+def test_meniscus_and_unit_ball_equal_spheres_closed_form(theta):
+    """Equal spheres R: a sphere meeting them at theta has |C - S_k|^2 = R^2 + rho^2 +
+    2 R rho cos(theta), equal for all k, so C is the circumcentre (distance D) and
+    rho = -R cos(theta) + sqrt(R^2 cos^2(theta) + D^2 - R^2). Face: in-plane (Z = 0)
+    smallest meniscus with D the face circumradius; unit: D the tetrahedron's."""
+    c = np.cos(theta)
+
+    def rho(D, R=1.0):
+        return -R * c + np.sqrt(R * R * c * c + D * D - R * R)
+
+    s = 1.3                                               # gapped equilateral face
+    S = np.array([[s * np.cos(t), s * np.sin(t), 0.0] for t in (0.3, 2.4, 4.5)])
+    assert rg.face_meniscus_min_radius(S, np.ones(3), theta) == pytest.approx(rho(s), rel=1e-12)
+    net, X, R = lattice("fcc", 2)
+    D = {4.828: np.sqrt(2.0), 8.899: np.sqrt(1.5)}        # octahedral / tetrahedral holes
+    r0 = rg.unit_ball_radius(X, R, 0.0)
+    r = rg.unit_ball_radius(X, R, theta)
+    for k0, Dk in D.items():
+        sel = np.abs(2 / r0 - k0) < 1e-3
+        assert sel.any()
+        assert np.allclose(r[sel], rho(Dk), rtol=1e-9)
+    # theta = 0: the face meniscus is the throat's inscribed circle of the network build
+    tf = rg.throat_faces(net)
+    ok = tf[:, 0] >= 0
+    u, f = net.throat_pores[ok, 0], tf[ok, 0]
+    faces = np.array(rg.FACES)[f]
+    Sx = np.take_along_axis(X[u], faces[:, :, None], 1)
+    Rx = np.take_along_axis(R[u], faces, 1)
+    assert np.allclose(rg.face_meniscus_min_radius(Sx, Rx, 0.0), net.throat_radius[ok],
+                       rtol=1e-9)
+
+
+def test_face_criteria_agree_from_both_units_of_a_throat():
+    """Ring merger is a property of the face: computed from either unit holding the
+    throat (with its own periodic images) it is the same number."""
+    net, X, R = lattice("sc", 3)
+    tf = rg.throat_faces(net)
+    sel = np.flatnonzero((tf >= 0).all(1))[:8]
+    A, B = net.throat_pores[sel, 0], net.throat_pores[sel, 1]
+    units = np.unique(np.concatenate([A, B]))
+    kd = rg.ring_merger_curvature(X[units], R[units], 0.0)
+    pos = {u: i for i, u in enumerate(units)}
+    ida = net.pore_spheres
+    for t, a, b in zip(sel, A, B):
+        fa, fb = tf[t]
+        ka = {ida[a, v]: kd[pos[a], fa, m] for m, v in enumerate(rg.FACES[fa])}
+        kb = {ida[b, v]: kd[pos[b], fb, m] for m, v in enumerate(rg.FACES[fb])}
+        for sid in ka:
+            x, y = ka[sid], kb[sid]
+            assert (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, rel=1e-9)
