@@ -35,9 +35,12 @@ r2 = C_y - r1.) A gapped edge (d > R1 + R2) has a ring only while r2 > 0, and al
 family kappa(r1) rises from -inf (r2 -> 0) to a maximum kappa_max and then falls: the
 branch beyond the maximum is the stable one under a set pressure (the ring's volume grows as
 Pc falls), so a ring exists on a gapped edge only for kappa <= kappa_max -- the
-curvature-dependent gap limit (touching and overlapping edges: kappa_max = +inf). Along the
-stable branch beta_k + theta -> 90 degrees as r1 -> inf and kappa -> kappa_inf < 0; inputs at
-or beyond that limit raise ValueError.
+curvature-dependent gap limit (touching and overlapping edges: kappa_max = +inf). The
+branch ends at kappa_inf where beta_k + theta reaches 90 degrees on either sphere (equal
+spheres: only as r1 -> inf, kappa_inf = -1/r2(inf) < 0) or, for unequal spheres, where the
+neck closes first (kappa_inf = -inf); curvatures at or below kappa_inf raise ValueError.
+The branch is found per edge by a scan of a log grid of r1 and refined by bisection and
+golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps.
 
 Ring volume: the water between the meniscus and the spheres, rotated about the axis
 (cross-sections of both spheres are concentric discs, so the solid's section is the larger):
@@ -93,6 +96,8 @@ Multiphase Flow in Permeable Media, Cambridge University Press, ch. 4.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 # local index conventions of a tetrahedral unit (vertices 0..3)
@@ -103,6 +108,16 @@ FACES = ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2))   # face f is opposite vert
 _BISECT = 80          # bisection steps (interval shrinks 2^-80 in log r1 or kappa)
 _R1_SPAN = 1e7        # largest meridian radius tried, in units of (R1 + R2)
 _AFTER_HAINES = 1e-6  # (b) counts only if it comes this much (relative) before (a)
+
+
+def _quiet(fun):
+    """Run fun with numpy's invalid/divide warnings off: NaN marks geometry that does not
+    exist (walls, no root) by design."""
+    @functools.wraps(fun)
+    def wrapper(*args, **kwargs):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return fun(*args, **kwargs)
+    return wrapper
 
 
 def _dot(a, b):
@@ -170,6 +185,7 @@ def _illinois(fun, a, b, n=100, tol=1e-14, ftol=1e-13):
 
 
 # ------------------------------------------------------------------------------ rings
+@_quiet
 def ring_state(R1, R2, d, r1, theta=0.0) -> dict[str, np.ndarray]:
     """The toroidal pendular ring of meridian radius r1 between two spheres.
 
@@ -368,6 +384,7 @@ class _EdgeRings:
         return st
 
 
+@_quiet
 def ring_curvature_limits(R1, R2, d, theta=0.0) -> tuple[np.ndarray, np.ndarray]:
     """(kappa_max, kappa_inf) [1/m] of the stable ring family on each edge.
 
@@ -379,6 +396,7 @@ def ring_curvature_limits(R1, R2, d, theta=0.0) -> tuple[np.ndarray, np.ndarray]
     return e.kappa_max, e.kappa_inf
 
 
+@_quiet
 def ring_from_curvature(R1, R2, d, kappa, theta=0.0) -> dict[str, np.ndarray]:
     """The ring at curvature kappa = Pc / gamma [1/m] (inverse of `ring_state`).
 
@@ -394,6 +412,7 @@ def ring_from_curvature(R1, R2, d, kappa, theta=0.0) -> dict[str, np.ndarray]:
     return _EdgeRings(R1, R2, d, theta).at(kappa, strict=True)
 
 
+@_quiet
 def ring_from_filling_angle(R1, R2, d, beta1, theta=0.0) -> dict[str, np.ndarray]:
     """The ring whose filling angle on sphere 1 is beta1 [rad] (a 1-D root in r1; beta1 grows
     with r1 on the stable branch). Returns `ring_state`'s dict.
@@ -419,6 +438,7 @@ def ring_from_filling_angle(R1, R2, d, beta1, theta=0.0) -> dict[str, np.ndarray
     return ring_state(e.R1, e.R2, e.d, np.exp(u), e.theta)
 
 
+@_quiet
 def ring_volume(R1, R2, d, r1, theta=0.0) -> np.ndarray:
     """Water volume [m^3] of the toroidal ring of meridian radius r1 (closed form).
 
@@ -482,6 +502,7 @@ def _face_linear(S, R, c):
     return e1, e2, n, X0, X1, Y0, Y1, z0, z1, z2
 
 
+@_quiet
 def face_meniscus_min_radius(S, R, theta=0.0) -> np.ndarray:
     """Smallest meniscus radius [m] that spans face S (..., 3, 3) of spheres R (..., 3) at
     contact angle theta (Z = 0 of the construction; theta = 0: the inscribed circle r_ij of
@@ -500,6 +521,7 @@ def face_meniscus_min_radius(S, R, theta=0.0) -> np.ndarray:
     return np.where(np.isfinite(r), r, np.nan)
 
 
+@_quiet
 def face_meniscus_centre(S, R, rho, side, theta=0.0) -> np.ndarray:
     """Centre (..., 3) [m] of the meniscus sphere of radius rho meeting the three face
     spheres at theta, on the side of the point `side` (..., 3) (the air unit's fourth
@@ -518,6 +540,7 @@ def face_meniscus_centre(S, R, rho, side, theta=0.0) -> np.ndarray:
             + (sgn * Z)[..., None] * n)
 
 
+@_quiet
 def unit_ball_radius(X, R, theta=0.0) -> np.ndarray:
     """Radius rho_4 [m] of the ball meeting the four spheres of each unit X (M, 4, 3),
     R (M, 4) at contact angle theta (theta = 0: the inscribed sphere). Linear in (C, rho)
@@ -560,6 +583,7 @@ def unit_ball_radius(X, R, theta=0.0) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- criteria
+@_quiet
 def haines_curvature(X, R, theta=0.0) -> np.ndarray:
     """(a) Haines imbibition of each unit: kappa_a = 2 / rho_4 [1/m], (M,).
 
@@ -587,6 +611,7 @@ class UnitRings:
     theta [rad]: kappa_max (M, 6) (gap limit; +inf on touching/overlapping edges),
     kappa_inf (M, 6) (beta + theta -> 90 degrees), and `beta(e, vertex, kappa)`."""
 
+    @_quiet
     def __init__(self, X, R, theta=0.0):
         X = np.asarray(X, float)
         R = np.asarray(R, float)
@@ -613,6 +638,7 @@ class UnitRings:
         return np.stack(out, 1)
 
 
+@_quiet
 def edge_ring_limits(X, R, theta=0.0) -> np.ndarray:
     """(M, 6) kappa_max [1/m] of the ring on each unit edge (EDGES order): +inf on touching
     or overlapping spheres, the gap limit on gapped ones."""
@@ -644,6 +670,7 @@ def _root_in_kappa(g, k_lo, k_hi, scale, n_scan=16):
     return np.where(found & (first == 0), k_hi, out)
 
 
+@_quiet
 def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np.ndarray:
     """(d) Ring merger: (M, 4, 3) kappa [1/m] at which the rings on the two edges of face f
     (FACES[f]) at its corner a = FACES[f][m] touch on sphere a:
@@ -676,6 +703,7 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     return out
 
 
+@_quiet
 def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np.ndarray:
     """(c) Meniscus touches a ring: (M, 4, 3) kappa [1/m] at which the meniscus of face f
     (water beyond face f, air in the unit) touches, on sphere k = FACES[f][m], the ring on
@@ -712,6 +740,7 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
     return out
 
 
+@_quiet
 def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
     """(b) Two face menisci touch: (M, 6) kappa [1/m] for the two faces sharing each edge
     (i, j) = EDGES[e] (the faces opposite the other two vertices), water beyond both: their
@@ -753,6 +782,7 @@ def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
     return out
 
 
+@_quiet
 def ring_water_in_units(X, R, kappa, edge_wet, theta=0.0,
                         rings: UnitRings | None = None) -> np.ndarray:
     """(M,) ring water [m^3] inside each unit at curvature kappa [1/m]: the sum over its

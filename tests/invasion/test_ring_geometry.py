@@ -433,3 +433,26 @@ def test_face_criteria_agree_from_both_units_of_a_throat():
         for sid in ka:
             x, y = ka[sid], kb[sid]
             assert (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, rel=1e-9)
+
+
+def test_walled_network_units_with_a_wall_vertex_get_nan():
+    import warnings
+
+    from granpore.network.testing import random_packing
+
+    pk = random_packing(60, porosity=0.40, mean_radius=1e-4, seed=2,
+                        periodic=(True, True, False))
+    net = build_network(pk)
+    X, R, ok = rg.unit_spheres(net, pk)
+    assert (~ok).any() and ok.any()
+    sel = np.concatenate([np.flatnonzero(~ok)[:6], np.flatnonzero(ok)[:6]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = [rg.haines_curvature(X[sel], R[sel], 0.2),
+               rg.ring_merger_curvature(X[sel], R[sel], 0.2),
+               rg.meniscus_ring_curvature(X[sel], R[sel], 0.2),
+               rg.meniscus_meniscus_curvature(X[sel], R[sel], 0.2)]
+    for v in out:
+        assert np.all(np.isnan(v[:6]))
+    assert np.all(np.isfinite(out[0][6:]))
+    assert np.all(R[sel][6:] > 0) and np.all(np.isfinite(X[sel][6:]))
