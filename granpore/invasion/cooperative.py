@@ -46,9 +46,9 @@ films on dry grains and no condensation.
   whose gap limit was never exceeded during the drainage (a ring on a gapped edge ruptures
   when kappa rises above kappa_max and does not re-form from films; it re-forms only when a
   water body reaches the edge again, as in primary imbibition). These residual rings are
-  held at the current kappa through the wetting films (the quasi-static limit also assumed by
-  Melrose 1965 and Gladkikh & Bryant 2005: over the equilibration times of measured curves,
-  hours to days, film flow equalises the rings' pressure), so they grow as Pc falls and
+  held at the current kappa through the wetting films (the capillary-equilibrium limit of
+  ring-based pore-scale models: over the equilibration times of measured curves, hours to
+  days, film flow equalises the rings' pressure), so they grow as Pc falls and
   cooperative filling and snap-off act throughout the sample. Trapped-water units keep
   today's rule (not a source for (a) until the water front reaches them); their edges carry
   rings like any other. Rejected alternative (kept for a possible switch): isolated rings at
@@ -140,6 +140,9 @@ imbibition time.
 
 References
 ----------
+The mechanisms are named as in these works; the papers were not re-read for this module and
+its geometry (`ring_geometry`) is derived independently, so where a choice above differs
+from theirs it is this module's decision, stated with its reason.
 Melrose, J. C. (1965). Wettability as related to capillary action in porous media. SPE
 Journal 5:259-271 (pendular rings and their merger in regular packings).
 Mason, G. & Mellor, D. W. (1995). Simulation of drainage and imbibition in a random packing
