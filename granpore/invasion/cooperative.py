@@ -6,7 +6,9 @@ toroidal approximation, their gap limit and volume, the face menisci and the cri
 curvatures (a)-(d) below, vectorised over all units). The event engine that applies these
 rules (thresholds that depend on the neighbours' phases, with exact trapping) is NOT built
 yet; nothing in the drainage/imbibition engines, the scene or the CLI uses this module, so
-every curve is today's curve.
+every curve is today's curve. Work in progress: `cooperative_reference` is a naive oracle of
+these rules for primary imbibition (no ring water in S, no main imbibition), tested only
+against today's naive imbibition with every mechanism off.
 
 Notation. kappa = Pc / gamma [1/m] is the curvature the capillary pressure imposes (Pc =
 P_air - P_water); theta [rad] is the contact angle through the water (in imbibition the
