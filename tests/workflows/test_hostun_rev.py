@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 WF = ROOT / "workflows"
 sys.path.insert(0, str(WF))
 

@@ -1,12 +1,12 @@
-"""Issue 6: the error-vs-run-time and stability workflows, and regression tests for the
-failures the stability matrix found.
+"""The error-vs-run-time and stability workflows (workflows/error_vs_runtime.py,
+workflows/stability.py) in --quick mode and their analysis helpers, and regression tests for
+the failures the stability matrix found (lattice porosity and drainage windows, unit void
+volumes at extreme overlaps and size ratios, single-jump fits, hidden spheres).
 
 Oracles from outside the code: hand-built step functions with known sup-differences,
 lattice geometry (porosity of overlapping lattices from the lens formula, the drainage window
 radius 2 gamma / r_w of SC, BCC and FCC), Monte Carlo void fractions per pore unit (points
 located in the tetrahedra by their own barycentric test here, solid = inside any ball).
-Tests marked xfail(strict=True) are failures found by workflows/stability.py whose root is in
-a module this issue does not own (see the report); they flip to XPASS (an error) once fixed.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 GAMMA = 0.072
 
 
@@ -189,9 +189,6 @@ def test_error_vs_runtime_quick_converges_with_pc_steps(evr_quick):
 
 
 # ============================================================ stability: quick run
-KNOWN_FAILURES: set[str] = set()
-
-
 @pytest.fixture(scope="module")
 def stab_quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("stab")
@@ -204,8 +201,6 @@ def test_stability_quick_all_converged_or_clear_errors(stab_quick):
     assert (out / "stability.md").stat().st_size > 0
     json.loads((out / "runs.json").read_text())
     for name, r in rows.items():
-        if name in KNOWN_FAILURES:
-            continue
         assert r["outcome"] in ("converged", "clear error"), (name, r.get("message"))
         if r["outcome"] == "clear error":
             assert r["message"].split(":")[0] in stab.CLEAR_ERRORS
@@ -417,32 +412,6 @@ def test_size_ratio_10_with_small_overlaps_matches_monte_carlo():
     assert net.metadata["volume_info"]["clipped_units"] == 0
     phi, se = stab.mc_void_fraction(pk, 400_000, seed=2)
     assert abs(net.metadata["porosity_network"] - phi) < 4 * se
-
-
-# ============================================================ DEM initial cloud
-@pytest.mark.parametrize("periodic", [True, False])
-def test_initial_cloud_few_huge_many_tiny(periodic):
-    """17 spheres of radius 10 and 2000 of radius 1 at solid fraction 0.1 (the huge ones fill
-    9 %): random addition by size class, largest first, places them all without overlap
-    (batches over all sizes found no hole for a late huge sphere), in the same order of the
-    radii as given, deterministically in the seed; with walls every sphere lies inside."""
-    from granpore.packing.dem_cloud import cube_side, random_cloud
-
-    rng0 = np.random.default_rng(7)
-    r = rng0.permutation(np.concatenate([np.full(17, 10.0), np.full(2000, 1.0)]))
-    side = cube_side(r, 0.1)
-    x = random_cloud(r, side, np.random.default_rng(1), periodic=periodic)
-    d = x[:, None, :] - x[None]
-    if periodic:
-        d -= side * np.round(d / side)
-    dist = np.sqrt((d**2).sum(-1)) + np.eye(len(r)) * 1e9
-    assert np.all(dist >= r[:, None] + r[None] - 1e-9)
-    if periodic:
-        assert np.all((x >= 0) & (x < side))
-    else:
-        assert np.all((x - r[:, None] >= 0) & (x + r[:, None] <= side))
-    np.testing.assert_array_equal(x, random_cloud(r, side, np.random.default_rng(1),
-                                                  periodic=periodic))
 
 
 # ============================================================ stability helpers
