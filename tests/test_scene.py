@@ -4,22 +4,6 @@ import pytest
 
 from granpore.scene import DATA_DIR, SceneError, from_dict, load_scene
 
-BASE = {"name": "t", "seed": 3,
-        "material": {"psd": {"kind": "normal", "mean": 150e-6, "sd": 30e-6,
-                             "min_radius": 60e-6}}}
-
-
-def scene(**over):
-    import copy
-    d = copy.deepcopy(BASE)
-    for dotted, v in over.items():
-        node = d
-        *head, last = dotted.split(".")
-        for h in head:
-            node = node.setdefault(h, {})
-        node[last] = v
-    return from_dict(d)
-
 
 @pytest.mark.parametrize("name", ["agm_phi030_q20", "hostun_phi039", "tiny"])
 def test_example_scenes_load(name):
@@ -45,22 +29,22 @@ def test_example_scenes_load(name):
     ("invasion.processes", ["drainage"], "primary_drainage"),
     ("seed", -1, "integer"),
 ])
-def test_bad_values_name_key_value_and_range(key, value, allowed):
+def test_bad_values_name_key_value_and_range(make_scene, key, value, allowed):
     with pytest.raises(SceneError) as err:
-        scene(**{key: value})
+        make_scene(**{key: value})
     msg = str(err.value)
     assert key in msg and repr(value) in msg and allowed in msg
 
 
-def test_poisson_half_is_valid():
-    assert scene(**{"material.poisson_ratio": 0.5}).material["poisson_ratio"] == 0.5
+def test_poisson_half_is_valid(make_scene):
+    assert make_scene(**{"material.poisson_ratio": 0.5}).material["poisson_ratio"] == 0.5
 
 
-def test_unknown_keys_are_rejected():
+def test_unknown_keys_are_rejected(make_scene):
     with pytest.raises(SceneError, match="packing.porosty: unknown key"):
-        scene(**{"packing.porosty": 0.3})
+        make_scene(**{"packing.porosty": 0.3})
     with pytest.raises(SceneError, match="colour: unknown key"):
-        scene(colour="red")
+        make_scene(colour="red")
 
 
 def test_missing_cutoff_is_explained():
@@ -78,24 +62,25 @@ def test_bad_toml_and_missing_file(tmp_path):
         load_scene(tmp_path / "nope.toml")
 
 
-def test_hash_is_stable_and_content_based():
-    a, b = scene(), scene(name="other", description="x")
+def test_hash_is_stable_and_content_based(make_scene):
+    a, b = make_scene(), make_scene(name="other", description="x")
     assert a.hash() == b.hash()                      # name/description not hashed
-    assert scene(seed=4).hash() != a.hash()
-    assert len(a.hash()) == 16 and a.hash() == scene().hash()
+    assert make_scene(seed=4).hash() != a.hash()
+    assert len(a.hash()) == 16 and a.hash() == make_scene().hash()
     # int and float spellings of the same value hash alike
-    assert scene(**{"packing.pressure": 500}).hash() == scene(**{"packing.pressure": 500.0}).hash()
+    assert (make_scene(**{"packing.pressure": 500}).hash()
+            == make_scene(**{"packing.pressure": 500.0}).hash())
 
 
-def test_stage_hashes_depend_on_exactly_their_inputs():
-    a = scene()
-    g = scene(**{"invasion.surface_tension": 0.05})
+def test_stage_hashes_depend_on_exactly_their_inputs(make_scene):
+    a = make_scene()
+    g = make_scene(**{"invasion.surface_tension": 0.05})
     assert g.stage_hash("invasion") == a.stage_hash("invasion")   # gamma only rescales Pc
     assert g.hash() != a.hash()
-    p = scene(**{"invasion.preset": "yade"})
+    p = make_scene(**{"invasion.preset": "yade"})
     assert p.stage_hash("network") == a.stage_hash("network")
     assert p.stage_hash("invasion") != a.stage_hash("invasion")
-    n = scene(**{"packing.porosity": 0.35})
+    n = make_scene(**{"packing.porosity": 0.35})
     assert n.stage_hash("packing") != a.stage_hash("packing")
     assert n.stage_hash("network") != a.stage_hash("network")
 
@@ -108,10 +93,10 @@ def test_toml_round_trip(tmp_path):
     assert b.hash() == a.hash()
 
 
-def test_replace_validates():
-    a = scene()
+def test_replace_validates(make_scene):
+    a = make_scene()
     b = a.replace(**{"packing.porosity": 0.3})
-    assert b.packing["porosity"] == 0.3 and a.packing["porosity"] == 0.4
+    assert b.packing["porosity"] == 0.3 and a.packing["porosity"] == 0.42
     with pytest.raises(SceneError, match="packing.porosity"):
         a.replace(**{"packing.porosity": 3.0})
 
@@ -140,10 +125,10 @@ def test_scene_reference_doc_is_current():
         "docs/scene_reference.md is stale: python -m granpore.scene > docs/scene_reference.md"
 
 
-def test_pc_grid_enters_the_invasion_hash_only_for_the_step_protocol():
-    a = scene()
-    b = scene(**{"invasion.pc_steps": 25})
+def test_pc_grid_enters_the_invasion_hash_only_for_the_step_protocol(make_scene):
+    a = make_scene()
+    b = make_scene(**{"invasion.pc_steps": 25})
     assert a.stage_hash("invasion") == b.stage_hash("invasion")
-    a = scene(**{"invasion.protocol": "steps"})
-    b = scene(**{"invasion.protocol": "steps", "invasion.pc_steps": 25})
+    a = make_scene(**{"invasion.protocol": "steps"})
+    b = make_scene(**{"invasion.protocol": "steps", "invasion.pc_steps": 25})
     assert a.stage_hash("invasion") != b.stage_hash("invasion")

@@ -17,6 +17,8 @@ import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+from _scenes import make_scene  # noqa: E402
+
 from granpore.packing import dem_protocol as dp  # noqa: E402
 from granpore.packing.contacts import contacts  # noqa: E402
 from granpore.packing.core import Packing  # noqa: E402
@@ -61,24 +63,20 @@ def wall_pressure(p: Packing, e: float, nu: float) -> float:
     return force / (2.0 * (L[0] * L[1] + L[1] * L[2] + L[0] * L[2]))
 
 
+# the equilibrium these tests were designed at (the defaults are looser since the
+# error-vs-run-time study; the virial check below needs the stricter state)
+DEM_STATE = {"name": "t", "invasion": {},
+             "material.youngs_modulus": 1e5, "material.poisson_ratio": 0.5,
+             "material.friction_deg": 50.0, "packing.pressure_tolerance": 0.02,
+             "packing.unbalanced_force": 0.01, "packing.friction_factor": 0.5}
+
+
 def scene(n=200, porosity=0.40, pressure=200.0, tol=0.01, seed=3, **kw):
-    d = {"name": "t", "seed": seed,
-         "material": {"absorption_ratio": 5.0, "youngs_modulus": 1e5, "poisson_ratio": 0.5,
-                      "friction_deg": 50.0,
-                      "psd": {"kind": "normal", "mean": 150e-6, "sd": 30e-6,
-                              "min_radius": 60e-6}},
-         # the equilibrium these tests were designed at (the defaults are looser since the
-         # error-vs-run-time study; the virial check below needs the stricter state)
-         "packing": {"n_particles": n, "porosity": porosity, "pressure": pressure,
-                     "porosity_tolerance": tol, "pressure_tolerance": 0.02,
-                     "unbalanced_force": 0.01, "friction_factor": 0.5}}
-    for k, v in kw.items():
-        node = d
-        *path, last = k.split("__")
-        for part in path:
-            node = node.setdefault(part, {})
-        node[last] = v
-    return from_dict(d)
+    """The shared mini scene (tests/_scenes.py) at DEM_STATE with the size, target and seed
+    given; `kw` are further overrides (`packing__max_steps=1000`)."""
+    return make_scene(**DEM_STATE, seed=seed, **{
+        "packing.n_particles": n, "packing.porosity": porosity, "packing.pressure": pressure,
+        "packing.porosity_tolerance": tol}, **kw)
 
 
 # ----------------------------------------------------------------------------- contact law
