@@ -25,10 +25,41 @@ def _figure(figsize: tuple[float, float], dpi: int):
 
 def plot_curves(curves: dict, fits: dict, path: str | Path, title: str = "",
                 processes: list[str] | None = None, measured: dict | None = None) -> Path:
-    """Saturation (x) vs capillary pressure (y, log axis): simulated event curves as steps,
-    Van Genuchten fits as dashed lines. measured: a `granpore.compare.compare_scene` result,
-    drawn as open markers with its Van Genuchten fits dotted. Saved atomically as PNG; returns
-    the path."""
+    """Draw `curves_figure` and save it atomically as PNG.
+
+    Parameters
+    ----------
+    curves : dict of str to granpore.invasion.Curve
+        Simulated curves by process name; Pc in Pa.
+    fits : dict of str to granpore.vangenuchten.VGFit
+        Van Genuchten fits by process name (a missing name draws no fit).
+    path : str or Path
+        The PNG to write (a temporary name, then renamed).
+    title : str
+        Axes title (the scene's name).
+    processes : list of str, optional
+        Which of `curves` to draw, in this order (default: all).
+    measured : dict, optional
+        A `granpore.compare.compare_scene` result: measured points and their fits.
+
+    Returns
+    -------
+    Path
+        `path`.
+    """
+    fig = curves_figure(curves, fits, title=title, processes=processes, measured=measured)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path
+
+
+def curves_figure(curves: dict, fits: dict, title: str = "",
+                  processes: list[str] | None = None, measured: dict | None = None):
+    """The Pc-S figure: saturation S [-] on x, capillary pressure Pc [Pa] on a log y axis;
+    simulated event curves as steps, Van Genuchten fits dashed, measured points (a
+    `granpore.compare.compare_scene` result) as open markers with their fits dotted.
+    Arguments as in `plot_curves`; returns a matplotlib Figure (one Axes)."""
     from .vangenuchten import van_genuchten
 
     fig = _figure((6.0, 4.5), 130)
@@ -71,7 +102,4 @@ def plot_curves(curves: dict, fits: dict, path: str | Path, title: str = "",
     ax.legend(fontsize=7, loc="upper right")
     # fixed margins that fit the labels of this layout (tight_layout costs a second draw)
     fig.subplots_adjust(left=0.155, right=0.96, bottom=0.11, top=0.93)
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
+    return fig

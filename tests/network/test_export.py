@@ -1,67 +1,12 @@
-"""Walled packings (mirror-equivalent wall units) and the OpenPNM / VTK exports."""
+"""The OpenPNM and VTK exports (granpore.network.export, PoreNetwork.to_openpnm / to_vtk):
+fields carried over, cells that tile the box, OpenPNM's own Drainage on the export against
+granpore's step protocol, periodic throats marked."""
 
 import numpy as np
 import pytest
 
 from granpore.network import build_network
-from granpore.network.reference import void_fraction_mc
-from granpore.network.testing import lattice_packing, rsa_packing
-
-
-@pytest.mark.parametrize("periodic", [(True, True, False), (False, True, False),
-                                      (False, False, False)])
-def test_walled_volumes_add_up_and_flags(periodic):
-    p = lattice_packing("bcc", 3, radius=1.0, spacing=1.03, jitter=0.06, seed=2,
-                        periodic=periodic)
-    net = build_network(p)
-    md = net.metadata
-    mc, se = void_fraction_mc(p, 600_000, seed=2)
-    assert md["porosity_network"] == pytest.approx(mc, abs=4 * se + 5e-4)
-    assert np.all(net.pore_volume >= 0) and md["volume_info"]["clipped_units"] == 0
-    walls = net.pore_spheres < 0
-    # reservoir units are the ones on the z walls, lateral-wall units are not counted
-    code = np.where(walls, -1 - net.pore_spheres, -1)
-    np.testing.assert_array_equal(net.pore_bottom, np.any(code == 4, axis=1))
-    np.testing.assert_array_equal(net.pore_top, np.any(code == 5, axis=1))
-    lateral = np.any(walls & (code < 4), axis=1) & ~net.pore_top & ~net.pore_bottom
-    assert not np.any(net.pore_internal & (lateral | net.pore_top | net.pore_bottom))
-    assert net.pore_bottom.any() and net.pore_top.any()
-    if not periodic[0]:
-        assert md["n_edge_units"] > 0
-    if not any(periodic):
-        assert md["n_corner_units"] == 8          # one per box corner
-    assert np.all(np.isfinite(net.pore_radius)) and np.all(net.pore_radius >= 0)
-    assert np.all(np.isfinite(net.throat_radius))
-    assert not np.any(net.pore_isolated)
-
-
-def test_corner_units_simple_cubic_vs_sampling():
-    """SC lattice with walls: each corner unit is the cuboid between a sphere centre and the
-    box corner; its void (cuboid minus the sphere) is checked by sampling the cuboid."""
-    p = lattice_packing("sc", 3, radius=1.0, spacing=1.05, periodic=(False, False, False))
-    net = build_network(p)
-    corner = np.flatnonzero((net.pore_spheres < 0).sum(1) == 3)
-    assert corner.size == 8
-    rng = np.random.default_rng(0)
-    for m in corner:
-        c = p.positions[net.pore_spheres[m, 0]]
-        walls = -1 - net.pore_spheres[m, 1:]
-        far = c.copy()
-        for w in walls:
-            far[w // 2] = p.upper[w // 2] if w % 2 else p.lower[w // 2]
-        lo, hi = np.minimum(c, far), np.maximum(c, far)
-        pts = lo + rng.random((200_000, 3)) * (hi - lo)
-        box = np.prod(hi - lo)
-        void = box * np.mean(np.sum((pts - c) ** 2, 1) > 1.0)
-        assert net.pore_volume[m] == pytest.approx(void, abs=4 * box / np.sqrt(200_000))
-
-
-def test_walled_rsa_against_monte_carlo():
-    p = rsa_packing(220, 1.0, 15.0, seed=3, periodic=(False, False, False))
-    net = build_network(p)
-    mc, se = void_fraction_mc(p, 600_000, seed=5)
-    assert net.metadata["porosity_network"] == pytest.approx(mc, abs=4 * se)
-    assert net.metadata["porosity_network"] == pytest.approx(p.void_porosity(), rel=1e-9)
+from granpore.network.testing import lattice_packing
 
 
 def test_openpnm_export():
