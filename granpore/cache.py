@@ -72,10 +72,13 @@ def lammps_version() -> str:
 
 
 def default_cache_dir() -> Path:
+    """The cache folder: $GRANPORE_CACHE, else ~/.cache/granpore."""
     return Path(os.environ.get("GRANPORE_CACHE", Path.home() / ".cache" / "granpore"))
 
 
 def stage_key(stage: str, stage_hash: str, **extra: Any) -> str:
+    """Cache key of one stage: a digest of the stage, its scene hash, `extra` and the granpore
+    and LAMMPS versions (20 hex digits)."""
     payload = {"stage": stage, "hash": stage_hash, "extra": extra,
                "granpore": __version__, "lammps": lammps_version()}
     text = json.dumps(payload, sort_keys=True, default=repr)
@@ -158,6 +161,7 @@ class StageCache:
         self._warned_write = False
 
     def path(self, stage: str, key: str) -> Path:
+        """The folder of one entry: <root>/<stage>/<key>."""
         return self.root / stage / key
 
     def status(self, stage: str, key: str) -> str:

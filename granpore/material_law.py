@@ -107,6 +107,7 @@ class ClosedForm:
         return np.full(np.shape(phi), c[0])
 
     def text(self) -> str:
+        """The closed form as text, e.g. 'exp(-9.87 phi -5.43) Q^(1/3)' (alpha in 1/Pa)."""
         c = self.coef
         if self.form == "alpha":
             q = "Q^(1/3)" if abs(c[2] - 1 / 3) < 1e-12 else f"Q^{c[2]:.3f}"
@@ -118,6 +119,7 @@ class ClosedForm:
         return f"{c[0]:.6g}"
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict: form, text, coefficients, R^2 and the per-scene residuals."""
         r = self.residuals
         return {"form": self.form, "text": self.text(), "coef": list(self.coef),
                 "r2": _num(self.r2), "r2_log": _num(self.r2_log), "n_scenes": self.n_scenes,
@@ -127,6 +129,7 @@ class ClosedForm:
 
     @classmethod
     def from_dict(cls, d: dict) -> ClosedForm:
+        """Rebuild a ClosedForm written by `to_dict`."""
         return cls(d["form"], list(d["coef"]), _nan(d.get("r2")), int(d["n_scenes"]),
                    list(d.get("residuals", [])), d.get("r2_log"))
 
@@ -307,17 +310,23 @@ class MaterialLaw:
         return {k: self._form(process, k)(phi, q) for k in QUANTITIES}
 
     def alpha(self, process, phi, q, *, extrapolate=False):
+        """Van Genuchten alpha [1/Pa] of `process` at porosity phi [-] and absorption ratio q
+        [-]."""
         return self.parameters(process, phi, q, extrapolate=extrapolate)["alpha"]
 
     def n(self, process, phi, q=None, *, extrapolate=False):
+        """Van Genuchten n [-] of `process` at porosity phi (q: default the lowest of the
+        range)."""
         q = self.q_range[0] if q is None else q
         return self.parameters(process, phi, q, extrapolate=extrapolate)["n"]
 
     def s_r(self, process, phi, q=None, *, extrapolate=False):
+        """Residual saturation S_r [-] of `process` at porosity phi."""
         q = self.q_range[0] if q is None else q
         return self.parameters(process, phi, q, extrapolate=extrapolate)["s_r"]
 
     def s_max(self, process, phi, q=None, *, extrapolate=False):
+        """Maximum saturation S_max [-] of `process` at porosity phi."""
         q = self.q_range[0] if q is None else q
         return self.parameters(process, phi, q, extrapolate=extrapolate)["s_max"]
 
@@ -394,6 +403,8 @@ class MaterialLaw:
 
     # ---------------------------------------------------------------- I/O
     def to_dict(self) -> dict[str, Any]:
+        """The law as the plain dict written to law.json (units, validity ranges, closed
+        forms)."""
         return {"kind": "granpore.material_law", "version": 1,
                 "model": "van_genuchten (m = 1 - 1/n)", "units": {"alpha": "1/Pa",
                 "phi": "porosity reached (nominal)", "Q": "absorption ratio [g/g]"},
@@ -413,6 +424,7 @@ class MaterialLaw:
 
     @classmethod
     def from_dict(cls, d: dict) -> MaterialLaw:
+        """Rebuild a law from the dict of `to_dict` (law.json); LawError if it is not one."""
         if d.get("kind") != "granpore.material_law":
             raise LawError("not a granpore material law (kind != 'granpore.material_law')")
 

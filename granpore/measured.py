@@ -73,6 +73,7 @@ class MeasuredData:
 
     @property
     def branches(self) -> list[str]:
+        """The branches present (drainage, imbibition), in that order."""
         return [b for b in BRANCHES if np.any(self.branch == b)]
 
     def points(self, branch: str) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +92,8 @@ class MeasuredData:
         return self.value / phi
 
     def describe(self) -> dict[str, Any]:
+        """Plain dict describing the data: source, quantity, columns, porosity, densities,
+        points per branch, comments."""
         return {"source": self.source, "quantity": self.quantity, "columns": self.columns,
                 "porosity": self.porosity, "dry_bulk_density_kg_m3": self.dry_bulk_density,
                 "water_density_kg_m3": self.water_density,

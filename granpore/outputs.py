@@ -74,6 +74,8 @@ def remove_stale_staging(out: Path) -> None:
 
 
 def read_manifest(out: Path) -> list[str]:
+    """The file names granpore wrote to `out` last time (its manifest; [] if none or
+    unreadable)."""
     try:
         files = json.loads((out / MANIFEST_NAME).read_text())["files"]
     except (OSError, ValueError, KeyError, TypeError):

@@ -47,6 +47,7 @@ class SceneResult:
     comparison: dict[str, Any] | None = None     # measured data (run_scene(compare=...))
 
     def summary_rows(self) -> list[dict[str, Any]]:
+        """One dict per fitted process (the fit's fields and "process"), for tables."""
         rows = []
         for proc, fit in self.fits.items():
             d = fit.to_dict()
@@ -75,6 +76,7 @@ def convention(scene: Scene):
 
 
 def needs_msp(scene: Scene) -> bool:
+    """Whether the scene's preset enters drainage through the MS-P throat radius."""
     return convention(scene).drainage_radius == "msp"
 
 
@@ -84,6 +86,7 @@ def network_flags(scene: Scene) -> tuple[bool, bool]:
 
 
 def network_key(scene: Scene, pore_radius: bool, msp: bool) -> str:
+    """Cache key of the network stage with the given geometry (pore radii, MS-P radii)."""
     return stage_key("network", scene.stage_hash("network"), pore_radius=pore_radius, msp=msp)
 
 
@@ -158,6 +161,8 @@ def _expanded(procs: list[str]) -> list[str]:
 
 # ----------------------------------------------------------------------------- stages
 def get_packing(scene: Scene, cache: StageCache, progress: Callable | None = None):
+    """The scene's packing and whether it came from the cache: read from its file, else from
+    the cache, else made by LAMMPS DEM (then cached)."""
     from .packing.io import read_dump, read_packing, write_dump
 
     if scene.packing["file"] is not None:
@@ -180,6 +185,8 @@ def get_packing(scene: Scene, cache: StageCache, progress: Callable | None = Non
 
 
 def get_network(scene: Scene, packing, cache: StageCache):
+    """The scene's pore-unit network and whether it came from the cache (a cached one with at
+    least the geometry needed serves)."""
     from .network.core import PoreNetwork
 
     r, m = network_flags(scene)
@@ -203,6 +210,8 @@ def get_network(scene: Scene, packing, cache: StageCache):
 
 
 def get_curves(scene: Scene, network, cache: StageCache):
+    """The scene's curves by process and whether they came from the cache (a cached run at
+    another surface tension is rescaled)."""
     from .invasion import run_processes
 
     inv = scene.invasion
@@ -267,6 +276,8 @@ def _load_curves(d: Path) -> dict:
 
 
 def fit_curves(scene: Scene, curves: dict) -> dict:
+    """Van Genuchten fits of the curves by process, with the scene's fit settings; a process
+    that cannot be fitted is logged and left out."""
     fits, errors = _fit_all(scene, curves)
     for proc, msg in errors.items():
         log.warning("%s: no Van Genuchten fit: %s", proc, msg)
@@ -329,13 +340,40 @@ def run_scene(scene: Scene | str | Path, out_dir: str | Path | None = None, *,
               progress: Callable[[dict], None] | None = None, figure: bool = True,
               compare: str | Path | None = None,
               compare_porosity: float | None = None) -> SceneResult:
-    """Run a scene end to end; write curves, fits and a figure to `out_dir` if given.
+    """Run a scene end to end: packing, network, curves, fits; write them to `out_dir`.
 
-    cache: a StageCache, True/None for the default one, False to recompute everything.
-    progress: called with DEM progress dicts (see make_packing) and {"stage": name}.
-    compare: a measured retention CSV (granpore.measured): its points and Van Genuchten fits
-    go on pcs.png, and fits.json gets a simulated-vs-measured table ("measured");
-    compare_porosity turns its theta into S (default: the file's, else the packing's).
+    Each stage runs only when the scene needs its output and the cache has no valid entry
+    (the packing by LAMMPS DEM, `granpore.packing.make_packing`; the network by
+    `granpore.network.build_network`; the curves by `granpore.invasion.run_processes`; the
+    Van Genuchten fits by `granpore.vangenuchten.fit_van_genuchten`), following Sweijen et
+    al. (2016), Transport in Porous Media 113, 207-226.
+
+    Parameters
+    ----------
+    scene : Scene, str or Path
+        A validated scene, a scene TOML file, or the bare name of a shipped scene.
+    out_dir : str or Path, optional
+        Output folder (packing.dump, network.npz, one CSV per process with Pc [Pa] and S
+        [-], fits.json, pcs.png, ...); refused before any work if it cannot be written.
+        None writes nothing.
+    cache : StageCache, bool or None
+        A StageCache, True/None for the default one, False to recompute everything.
+    progress : callable, optional
+        Called with DEM progress dicts (see `make_packing`) and {"stage": name}.
+    figure : bool
+        Draw pcs.png (with `out_dir`).
+    compare : str or Path, optional
+        A measured retention CSV (`granpore.measured`): its points and Van Genuchten fits go
+        on pcs.png, and fits.json gets a simulated-vs-measured table ("measured").
+    compare_porosity : float, optional
+        Porosity [-] turning the measured theta into S (default: the file's, else the
+        packing's void porosity).
+
+    Returns
+    -------
+    SceneResult
+        The packing, network, curves and fits, the stage timings [s], which stages came from
+        the cache, and the paths written.
     """
     from .scene import load_scene
 

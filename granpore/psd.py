@@ -43,7 +43,22 @@ def swelling_factor(q: float, rho_s: float = RHO_SOLID, rho_w: float = RHO_WATER
 
 def swell(r0: np.ndarray, q: float, rho_s: float = RHO_SOLID,
           rho_w: float = RHO_WATER) -> np.ndarray:
-    """Swollen radii R = R0 * swelling_factor(Q)."""
+    """Swollen radii R = R0 (1 + (rho_s / rho_w)(Q - 1))^(1/3) (Sweijen et al. 2016, Eqs. 7-8).
+
+    Parameters
+    ----------
+    r0 : array_like
+        Dry radii [m].
+    q : float
+        Absorption ratio Q = swollen mass / dry mass [-], >= 1.
+    rho_s, rho_w : float
+        Dry solid and water densities [kg/m^3].
+
+    Returns
+    -------
+    numpy.ndarray
+        Swollen radii [m]: the dry volume plus the absorbed water's, (Q - 1) M_s / rho_w.
+    """
     return np.asarray(r0, dtype=float) * swelling_factor(q, rho_s, rho_w)
 
 
@@ -99,6 +114,8 @@ class SieveCurve:
         return w / w.sum()
 
     def sample_diameters(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n diameters [m]: a sieve class by number weight, then a diameter within it with
+        number density proportional to d^-3 (equal mass per diameter)."""
         k = rng.choice(self.diameter.size - 1, size=n, p=self.number_weights())
         a, b = self.diameter[k], self.diameter[k + 1]
         u = rng.random(n)
@@ -234,6 +251,7 @@ class PSD:
         return c
 
     def smallest(self) -> float:
+        """The smallest radius the distribution can give [m] (it sets the DEM time step)."""
         if self.kind == "monodisperse":
             return float(self.radius)
         if self.kind == "sieve":

@@ -111,6 +111,7 @@ class Model:
 
     @property
     def params(self) -> tuple[str, ...]:
+        """Parameter names: theta_s, theta_r, then the shape parameters."""
         return ("theta_s", "theta_r", *self.shape)
 
 
@@ -202,10 +203,12 @@ class RetentionFit:
 
     @property
     def rmse(self) -> float:
+        """Root mean square residual, in the fitted quantity's units."""
         return math.sqrt(self.sse / self.n_points) if self.n_points else float("nan")
 
     @property
     def units(self) -> dict[str, str]:
+        """Unit of each parameter (e.g. alpha: 1/Pa; '-' for dimensionless)."""
         return {k: UNITS.get(k, "-") for k in self.params}
 
     def predict(self, h):
@@ -213,6 +216,8 @@ class RetentionFit:
         return retention(self.model, h, self.params)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (model, equation, reference, parameters, standard errors,
+        units, ...)."""
         def num(v):
             return float(v) if np.isfinite(v) else None
 

@@ -232,30 +232,37 @@ class Scene:
     # convenient accessors
     @property
     def name(self) -> str:
+        """The scene's name (not hashed)."""
         return self.data["name"]
 
     @property
     def seed(self) -> int:
+        """Random seed of the packing (same scene and seed: same packing and curve)."""
         return self.data["seed"]
 
     @property
     def material(self) -> dict[str, Any]:
+        """The [material] section (SI units), [material.psd] included."""
         return self.data["material"]
 
     @property
     def packing(self) -> dict[str, Any]:
+        """The [packing] section (SI units)."""
         return self.data["packing"]
 
     @property
     def network(self) -> dict[str, Any]:
+        """The [network] section."""
         return self.data["network"]
 
     @property
     def invasion(self) -> dict[str, Any]:
+        """The [invasion] section (surface tension in N/m, Pc in Pa)."""
         return self.data["invasion"]
 
     @property
     def fit(self) -> dict[str, Any]:
+        """The [fit] section."""
         return self.data["fit"]
 
     def get(self, dotted: str) -> Any:
@@ -286,6 +293,7 @@ class Scene:
         return self._psd
 
     def swelling_factor(self) -> float:
+        """Radius ratio R/R0 of swollen to dry particles at the scene's absorption ratio."""
         m = self.material
         return _psd.swelling_factor(m["absorption_ratio"], m["solid_density"], m["water_density"])
 
@@ -372,8 +380,26 @@ def read_toml(path: Path, what: str = "scene", error: type[SceneError] = SceneEr
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene TOML file. A bare name that is not a file (``tiny``,
-    ``hostun_phi039``) names a scene shipped with granpore (`granpore examples` lists them)."""
+    """Read and validate a scene TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file; a bare name that is not a file (``tiny``, ``hostun_phi039``) names a
+        scene shipped with granpore (`granpore examples` lists them). Relative file names
+        inside the scene (a sieve table, a packing file) resolve against its folder.
+
+    Returns
+    -------
+    Scene
+        The validated scene, every default filled in (SI units; docs/scene_reference.md).
+
+    Raises
+    ------
+    SceneError
+        No such file, invalid TOML, or a value out of range (the message names the key, the
+        value and what is allowed).
+    """
     path = scene_path(path)
     raw = read_toml(path)
     try:
@@ -383,7 +409,26 @@ def load_scene(path: str | Path) -> Scene:
 
 
 def from_dict(raw: dict[str, Any], path: str | Path | None = None) -> Scene:
-    """Validate a nested dict (as read from TOML) and fill in defaults."""
+    """Validate a nested dict (as read from TOML) and fill in defaults.
+
+    Parameters
+    ----------
+    raw : dict
+        Sections ``material``, ``material.psd``, ``packing``, ``network``, ``invasion``,
+        ``fit`` and the top-level keys, as in a scene file (SI units).
+    path : str or Path, optional
+        Where the scene came from: relative file names resolve against its folder.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        An unknown key, a missing one or a value out of range, naming the key, the value
+        and what is allowed.
+    """
     path = Path(path) if path is not None else None
     out: dict[str, Any] = {}
     _check_section(raw, "", out)

@@ -65,6 +65,7 @@ SCHEDULER_TIMEOUT_S = 5.0
 
 @dataclass
 class Sweep:
+    """A loaded sweep: its base scene, the expanded scenes and the varied values of each."""
     name: str
     base: Scene
     scenes: list[Scene]
@@ -162,9 +163,11 @@ class Catalog:
         self.db.commit()
 
     def status(self) -> dict[str, str]:
+        """Status of every scene in the catalog, by scene hash."""
         return dict(self.db.execute("SELECT hash, status FROM scenes"))
 
     def upsert(self, **row: Any) -> None:
+        """Insert or update one scene's row (keyed by hash); dict values stored as JSON."""
         for k in ("params", "fits", "packing", "timings"):
             if k in row and not isinstance(row[k], str | type(None)):
                 row[k] = json.dumps(row[k], default=_json_default)
@@ -176,12 +179,14 @@ class Catalog:
                             f"ON CONFLICT(hash) DO UPDATE SET {upd}", list(row.values()))
 
     def frame(self):
+        """The catalog as a pandas DataFrame, one row per scene, by name."""
         import pandas as pd
 
         df = pd.read_sql_query("SELECT * FROM scenes ORDER BY name", self.db)
         return df
 
     def close(self) -> None:
+        """Close the sqlite connection."""
         self.db.close()
 
 
@@ -306,7 +311,32 @@ def scale_network(net, s: float):
 # ----------------------------------------------------------------------------- driver
 def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, progress: bool = True) -> Catalog:
-    """Run every scene of a sweep not yet done; returns the catalog."""
+    """Run every scene of a sweep not yet done, on a Dask cluster; resumable.
+
+    Parameters
+    ----------
+    sweep : str, Path or Sweep
+        A sweep TOML file (a base scene and the values to vary) or a loaded `Sweep`.
+    out : str or Path
+        Output folder: catalog.sqlite, one folder per scene under scenes/, the stage cache.
+        Scenes already done there are skipped; a killed run resumes with the same call.
+    scheduler : str, optional
+        Address of a running Dask scheduler (default: a LocalCluster on this machine).
+    workers : int, optional
+        Worker processes of the LocalCluster, >= 1 (None: one per core).
+    progress : bool
+        Show a progress bar (tqdm) over the scenes.
+
+    Returns
+    -------
+    Catalog
+        The sqlite catalog: one row per scene with its status, fits and timings.
+
+    Raises
+    ------
+    SweepError
+        Bad `workers`; SchedulerError (a SweepError) for an unreachable scheduler.
+    """
     sw = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
     if workers is not None and workers < 1:
         raise SweepError(f"workers: {workers!r}, allowed: an integer >= 1 (None: one per core)")

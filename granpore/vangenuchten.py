@@ -36,7 +36,29 @@ class FitError(ValueError):
 
 
 def van_genuchten(pc, alpha: float, n: float, s_r: float = 0.0, s_max: float = 1.0):
-    """Saturation at capillary pressure pc [Pa] (S = S_max for pc <= 0)."""
+    """Van Genuchten saturation S(Pc) = S_r + (S_max - S_r) [1 + (alpha Pc)^n]^-(1 - 1/n).
+
+    Parameters
+    ----------
+    pc : array_like
+        Capillary pressure [Pa]; S = S_max for pc <= 0.
+    alpha : float
+        Inverse of a characteristic entry pressure [1/Pa], > 0.
+    n : float
+        Pore-size spread exponent [-], > 1 (m = 1 - 1/n, Mualem's restriction).
+    s_r, s_max : float
+        Residual and maximum saturation [-], 0 <= s_r < s_max <= 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Saturation [-], the shape of `pc`.
+
+    References
+    ----------
+    van Genuchten, M. Th. (1980). A closed-form equation for predicting the hydraulic
+    conductivity of unsaturated soils. Soil Sci. Soc. Am. J. 44, 892-898.
+    """
     _check_params(alpha, n, s_r, s_max)
     pc = np.asarray(pc, dtype=np.float64)
     x = np.where(pc > 0, alpha * np.clip(pc, 0, None), 0.0)
@@ -68,12 +90,15 @@ class VGFit:
 
     @property
     def m(self) -> float:
+        """Mualem's m = 1 - 1/n [-]."""
         return 1.0 - 1.0 / self.n
 
     def predict(self, pc):
+        """Saturation [-] of the fitted curve at capillary pressures pc [Pa]."""
         return van_genuchten(pc, self.alpha, self.n, self.s_r, self.s_max)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (non-finite standard errors as None)."""
         d = asdict(self)
         d["stderr"] = {k: (float(v) if np.isfinite(v) else None) for k, v in self.stderr.items()}
         return d
@@ -85,8 +110,45 @@ def fit_van_genuchten(curve_or_pc, saturation=None, *, s_r: float | None = None,
                       process: str | None = None) -> VGFit:
     """Fit alpha, n (and S_r, S_max with endpoints="fitted") to a Curve or to (pc, S) arrays.
 
-    With arrays and endpoints="simulated", S_r / S_max default to min(S) / max(S); explicit
-    s_r / s_max always win (and are then not fitted).
+    Bounded least squares in S (alpha fitted as log alpha), n in (1, 200]; see the module
+    doc for the samples and the end points of each process.
+
+    Parameters
+    ----------
+    curve_or_pc : Curve or array_like
+        A simulated `granpore.invasion.Curve`, or capillary pressures [Pa] (then
+        `saturation` is required).
+    saturation : array_like, optional
+        Saturations [-] of the `curve_or_pc` pressures.
+    s_r, s_max : float, optional
+        Fixed end points [-] (not fitted). Default with endpoints="simulated": the curve's
+        `s_r` / `s_max` (Sweijen et al. 2016, Sect. 3.4), or min(S) / max(S) for arrays.
+    endpoints : {"simulated", "fitted"}
+        "fitted": S_r and S_max free in 0 <= S_r < S_max <= 1 (as SWRC Fit, Seki 2007).
+    sampling : {"steps", "events"}
+        "steps": an event curve read at `pc_steps` geometric Pc levels (as the paper's
+        Pc-step points); "events": every event point, unweighted.
+    pc_steps : int
+        Number of levels for sampling="steps".
+    process : str, optional
+        Name stored in the fit (default the curve's process).
+
+    Returns
+    -------
+    VGFit
+        alpha [1/Pa], n [-], s_r, s_max [-], R^2 over the fitted points, one standard error
+        per fitted parameter (from the Jacobian at the optimum).
+
+    Raises
+    ------
+    FitError
+        Too few, flat or non-finite points, every event at one Pc, or no convergence.
+
+    References
+    ----------
+    van Genuchten (1980), Soil Sci. Soc. Am. J. 44, 892-898; Seki, K. (2007). SWRC fit - a
+    nonlinear fitting program with a water retention curve for soils having unimodal and
+    bimodal pore structure. Hydrol. Earth Syst. Sci. Discuss. 4, 407-437.
     """
     if endpoints not in ("simulated", "fitted"):
         raise ValueError(f"endpoints: {endpoints!r}, allowed 'simulated' or 'fitted'")

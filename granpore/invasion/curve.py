@@ -81,11 +81,13 @@ class Curve:
 
     @property
     def convention(self) -> Convention:
+        """The entry-pressure `Convention` the curve was computed with."""
         return Convention(**self.convention_spec)
 
     # ------------------------------------------------------------------ end points
     @property
     def s_final(self) -> float:
+        """Saturation [-] at the last point (s_initial for a curve without points)."""
         return float(self.saturation[-1]) if self.saturation.size else self.s_initial
 
     @property
@@ -102,6 +104,8 @@ class Curve:
 
     # ------------------------------------------------------------------ states
     def final_state(self) -> State:
+        """The state at the end of the process (phases, trapped units, interface flags): the
+        start of a main curve."""
         return State(self.phase_water.copy(), self.trapped_water | self.trapped_air,
                      None, self.process,
                      None if self.interface is None else self.interface.copy())

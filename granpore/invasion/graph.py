@@ -30,6 +30,7 @@ class Topology:
 
     @property
     def internal_volume(self) -> float:
+        """Void volume of the units counted in saturation [m^3]."""
         return float(self.volume[self.internal].sum())
 
 

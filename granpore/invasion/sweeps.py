@@ -177,6 +177,7 @@ class SweepSwitches:
                          "SweepSwitches")
 
     def as_dict(self) -> dict:
+        """The switches as a plain dict (switch name: bool)."""
         return asdict(self)
 
 
