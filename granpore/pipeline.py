@@ -86,7 +86,6 @@ def network_flags(scene: Scene) -> tuple[bool, bool]:
 
 
 def network_key(scene: Scene, pore_radius: bool, msp: bool) -> str:
-    """Cache key of the network stage with the given geometry (pore radii, MS-P radii)."""
     return stage_key("network", scene.stage_hash("network"), pore_radius=pore_radius, msp=msp)
 
 

@@ -48,50 +48,8 @@ PROTOCOLS = ("event", "steps", "sweeps")
 def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Convention = "paper",
              initial: Curve | State | None = None, pc=None, name: str | None = None,
              protocol: str | None = None, sweeps=None) -> Curve:
-    """Quasi-static drainage: air invades from the top reservoir as Pc rises.
-
-    Air enters a water unit j through throat ij once Pc >= c_d gamma / r_ij (paper preset:
-    c_d = 2, r_ij the throat's inscribed circle [m]) and the air behind it is connected to the
-    top reservoir; water cut off from the bottom reservoir is trapped and stays.
-
-    Parameters
-    ----------
-    network : PoreNetwork
-        The pore-unit network (`granpore.network.build_network`); top units are the air
-        reservoir, bottom units the water reservoir, only internal units count in S.
-    gamma : float
-        Surface tension [N/m] (0.072: water-air at 20 degC). Pc scales with it.
-    preset : str or Convention
-        Entry criteria: "paper" (Sweijen et al. 2016, Eqs. 1-2), "yade", or a `Convention`
-        (see `granpore.invasion.conventions`).
-    initial : Curve, State or None
-        Start state: None for the primary process (S = 1), a Curve for its final state
-        (trapped clusters kept: a main drainage), or ``Curve.state_at(pc)`` for a scanning
-        curve from that reversal point.
-    pc : None or array_like
-        None: the exact event curve (one point per event, Pc the running maximum of the
-        invaded thresholds [Pa]). Levels [Pa]: the paper's Pc-step protocol (invade all
-        that is invadable at each level, then trap; one point per level).
-    name : str, optional
-        Process name stored in the curve (default from `initial`, e.g. "primary_drainage").
-    protocol : {None, "event", "steps", "sweeps"}
-        None: "event" without `pc`, "steps" with it; "sweeps" runs the update scheme of the
-        paper's code on the levels `pc` (see `granpore.invasion.sweeps`).
-    sweeps : SweepSwitches or dict, optional
-        The switches of the sweeps protocol (None: all on).
-
-    Returns
-    -------
-    Curve
-        Pc [Pa] and saturation S [-] per point in process order, the phase, trapped masks
-        and invasion Pc of every unit.
-
-    References
-    ----------
-    Sweijen, T., Nikooee, E., Hassanizadeh, S. M., Chareyre, B. (2016). The effects of
-    swelling and porosity change on capillarity: DEM coupled with a pore-unit assembly
-    method. Transport in Porous Media 113, 207-226 (Sect. 2.2).
-    """
+    """Air invades from the top reservoir as Pc rises (see module doc for `initial`, `pc`,
+    `protocol`; `sweeps`: the switches of the sweeps protocol, see `sweeps.SweepSwitches`)."""
     return _run(network, "drainage", gamma, preset, initial, pc, name, protocol, sweeps)
 
 
@@ -99,51 +57,7 @@ def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
                preset: str | Convention = "paper", initial: Curve | State | None = None,
                pc=None, name: str | None = None, protocol: str | None = None,
                sweeps=None) -> Curve:
-    """Quasi-static imbibition: water invades from the bottom reservoir as Pc falls.
-
-    Water fills an air unit i through throat ij once Pc <= c_i gamma / max(r_i, r_ij) (paper
-    preset: c_i = 2, r_i the unit's inscribed sphere, r_ij the throat's inscribed circle [m])
-    and the water behind it is connected to the bottom reservoir; air cut off from the top
-    reservoir is trapped and stays.
-
-    Parameters
-    ----------
-    network : PoreNetwork
-        The pore-unit network (`granpore.network.build_network`); top units are the air
-        reservoir, bottom units the water reservoir, only internal units count in S.
-    gamma : float
-        Surface tension [N/m] (0.072: water-air at 20 degC). Pc scales with it.
-    preset : str or Convention
-        Entry criteria: "paper" (Sweijen et al. 2016, Eqs. 1-2), "yade", or a `Convention`
-        (see `granpore.invasion.conventions`).
-    initial : Curve, State or None
-        Start state: None for the primary process (S = 0), a Curve for its final state
-        (trapped clusters kept: a main imbibition), or ``Curve.state_at(pc)`` for a scanning
-        curve from that reversal point.
-    pc : None or array_like
-        None: the exact event curve (one point per event, Pc the running minimum of the
-        invaded thresholds [Pa]). Levels [Pa]: the paper's Pc-step protocol (invade all
-        that is invadable at each level, then trap; one point per level).
-    name : str, optional
-        Process name stored in the curve (default from `initial`, e.g. "primary_imbibition").
-    protocol : {None, "event", "steps", "sweeps"}
-        None: "event" without `pc`, "steps" with it; "sweeps" runs the update scheme of the
-        paper's code on the levels `pc` (see `granpore.invasion.sweeps`).
-    sweeps : SweepSwitches or dict, optional
-        The switches of the sweeps protocol (None: all on).
-
-    Returns
-    -------
-    Curve
-        Pc [Pa] and saturation S [-] per point in process order, the phase, trapped masks
-        and invasion Pc of every unit.
-
-    References
-    ----------
-    Sweijen, T., Nikooee, E., Hassanizadeh, S. M., Chareyre, B. (2016). The effects of
-    swelling and porosity change on capillarity: DEM coupled with a pore-unit assembly
-    method. Transport in Porous Media 113, 207-226 (Sect. 2.2).
-    """
+    """Water invades from the bottom reservoir as Pc falls (see module doc)."""
     return _run(network, "imbibition", gamma, preset, initial, pc, name, protocol, sweeps)
 
 
@@ -182,48 +96,14 @@ def step_levels(curve: Curve, n: int) -> np.ndarray:
 def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: float = 0.072,
                   preset: str | Convention = "paper", pc_steps=None, protocol: str = "event",
                   include_parents: bool = False, sweeps=None) -> dict[str, Curve]:
-    """Run the asked processes on one network, chaining main curves from their primaries.
+    """Run the asked processes, chaining main curves from the primary of the other kind.
 
-    main_drainage starts from the end of primary_imbibition (trapped air kept),
-    main_imbibition from the end of primary_drainage (trapped water kept); a primary is
-    computed even if not asked, and returned only if asked (or with `include_parents`).
-
-    Parameters
-    ----------
-    network : PoreNetwork
-        The pore-unit network.
-    processes : iterable of str
-        Any of "primary_drainage", "primary_imbibition", "main_drainage", "main_imbibition".
-    gamma : float
-        Surface tension [N/m].
-    preset : str or Convention
-        Entry criteria ("paper", "yade" or a `Convention`), as in `drainage`.
-    pc_steps : None, int or array_like
-        For the "steps" and "sweeps" protocols: an int n (n levels from `step_levels` of the
-        matching event curve; None: 100) or the Pc levels [Pa] used for every process.
-        Ignored by the "event" protocol.
-    protocol : {"event", "steps", "sweeps"}
-        Exact event curves, the paper's Pc-step protocol, or the update scheme of the
-        paper's code (sweeps curves chain with their interface flags).
-    include_parents : bool
-        Also return the primaries computed only to start a main curve.
-    sweeps : SweepSwitches or dict, optional
-        The switches of the sweeps protocol (None: all on).
-
-    Returns
-    -------
-    dict of str to Curve
-        The curves by process name, in the order asked (then the parents).
-
-    Raises
-    ------
-    ValueError
-        An unknown process or protocol (the message names the value and what is allowed).
-
-    References
-    ----------
-    Sweijen et al. (2016), Transport in Porous Media 113, 207-226, Sect. 2.2 and Fig. 4
-    (primary and main curves).
+    main_drainage starts from the end of primary_imbibition, main_imbibition from the end of
+    primary_drainage; the primary is computed even if not asked, and returned only if asked
+    (or with include_parents=True). protocol "event" (exact), "steps" or "sweeps": pc_steps an
+    int n (n levels from ``step_levels`` of the matching event curve, default 100) or an array
+    of Pc levels [Pa] used for every process; `sweeps` the switches of the sweeps protocol
+    (None: all on). Sweeps curves chain with their interface flags.
     """
     procs = list(processes) if not isinstance(processes, str) else [processes]
     if not procs or any(p not in PROCESSES for p in procs):
