@@ -132,9 +132,34 @@ def read_measured(path: str | Path, *, porosity: float | None = None,
         lines = path.read_text(encoding="utf-8-sig").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise MeasuredDataError(f"{path}: cannot read ({exc})") from exc
+    meta, comments, header, hline, rows = _split_lines(path, lines)
+    sc, wc = _data_columns(path, header, hline)
+    porosity, rho_b, rho_w = _sample_properties(path, wc, meta, porosity, dry_bulk_density,
+                                                water_density)
+    if not rows:
+        raise MeasuredDataError(f"{path}: no data rows under the header")
+    cols = (header, sc, wc, header.index(sc), header.index(wc),
+            header.index("branch") if "branch" in header else None)
+    pc, val, br = [], [], []
+    for no, cells in rows:
+        h, w, b = _point(path, no, cells, cols, porosity, rho_b, rho_w)
+        pc.append(h)
+        val.append(w)
+        br.append(b)
+    units = {"suction": f"{sc} -> Pa", "water": wc + (" -> theta" if wc == "w_g_per_g" else "")}
+    return MeasuredData(pc=np.asarray(pc, float), value=np.asarray(val, float),
+                        quantity="saturation" if wc == "saturation" else "theta",
+                        branch=np.asarray(br), source=str(path), columns=units,
+                        porosity=porosity, dry_bulk_density=rho_b, water_density=rho_w,
+                        comments=comments)
+
+
+def _split_lines(path: Path, lines: list[str]):
+    """(meta from '# key: value' comments, comment texts, header cells (lower case), header
+    line number, [(line number, cells)] of the data rows)."""
     meta: dict[str, float] = {}
     comments: list[str] = []
-    header, rows = None, []
+    header, hline, rows = None, 0, []
     for no, raw in enumerate(lines, 1):
         line = raw.strip()
         if not line:
@@ -154,6 +179,11 @@ def read_measured(path: str | Path, *, porosity: float | None = None,
             rows.append((no, cells))
     if header is None:
         raise MeasuredDataError(f"{path}: no header line (e.g. 'suction_cm,theta')")
+    return meta, comments, header, hline, rows
+
+
+def _data_columns(path: Path, header: list[str], hline: int) -> tuple[str, str]:
+    """The header's suction and water columns (exactly one of each, nothing unknown)."""
     for c in header:
         if c not in (*SUCTION_COLUMNS, *WATER_COLUMNS, "branch"):
             raise MeasuredDataError(
@@ -170,7 +200,13 @@ def read_measured(path: str | Path, *, porosity: float | None = None,
     if len(wc) != 1:
         raise MeasuredDataError(f"{path}:{hline}: water column: {wc or 'none'}, allowed "
                                 f"exactly one of {', '.join(WATER_COLUMNS)}")
-    sc, wc = sc[0], wc[0]
+    return sc[0], wc[0]
+
+
+def _sample_properties(path: Path, wc: str, meta: dict, porosity, dry_bulk_density,
+                       water_density):
+    """(porosity, dry bulk density, water density): the arguments, else the file's comments,
+    checked against their ranges (the bulk density only where w_g_per_g needs it)."""
     porosity = porosity if porosity is not None else meta.get("porosity")
     rho_b = dry_bulk_density if dry_bulk_density is not None else meta.get("dry_bulk_density")
     rho_w = water_density if water_density is not None else meta.get("water_density", 1000.0)
@@ -186,53 +222,45 @@ def read_measured(path: str | Path, *, porosity: float | None = None,
             hint = f" ({rho_b:g} looks like g/cm^3: give {rho_b * 1000:g})" if rho_b < 50 else ""
             raise MeasuredDataError(f"{path}: dry_bulk_density: {rho_b!r}, allowed [50, 3000] "
                                     f"kg/m^3{hint}")
-    if not rows:
-        raise MeasuredDataError(f"{path}: no data rows under the header")
-    ih, iw = header.index(sc), header.index(wc)
-    ib = header.index("branch") if "branch" in header else None
-    pc, val, br = [], [], []
-    for no, cells in rows:
-        if len(cells) != len(header):
-            raise MeasuredDataError(f"{path}:{no}: {len(cells)} values, the header has "
-                                    f"{len(header)} ({','.join(header)})")
-        h = _number(cells[ih], path, no, sc)
-        w = _number(cells[iw], path, no, wc)
-        if sc == "pf":
-            h = 10.0 ** h * SUCTION_TO_PA["suction_cm"]
-        else:
-            if h < 0:
-                raise MeasuredDataError(f"{path}:{no}: {sc}: {cells[ih]}, allowed >= 0 "
-                                        "(suction, positive when unsaturated)")
-            h *= SUCTION_TO_PA[sc]
-        if wc == "w_g_per_g":
-            if w < 0:
-                raise MeasuredDataError(f"{path}:{no}: w_g_per_g: {cells[iw]}, allowed >= 0")
-            w = w * rho_b / rho_w
-            if w > 1:
-                raise MeasuredDataError(f"{path}:{no}: w_g_per_g: {cells[iw]} gives theta = "
-                                        f"{w:.4g} > 1 with dry bulk density {rho_b:g} kg/m^3")
-        elif not (0 <= w <= 1):
-            raise MeasuredDataError(f"{path}:{no}: {wc}: {cells[iw]}, allowed in [0, 1]"
-                                    + (" (a percentage? divide by 100)" if w > 1 else ""))
-        if porosity is not None and wc != "saturation" and w > porosity + 1e-9:
-            raise MeasuredDataError(f"{path}:{no}: theta = {w:.4g} exceeds the porosity "
-                                    f"{porosity:g}")
-        b = "drainage"
-        if ib is not None:
-            b = cells[ib].lower()
-            b = {"drying": "drainage", "wetting": "imbibition"}.get(b, b)
-            if b not in BRANCHES:
-                raise MeasuredDataError(f"{path}:{no}: branch: {cells[ib]!r}, allowed "
-                                        "drainage (drying) or imbibition (wetting)")
-        pc.append(h)
-        val.append(w)
-        br.append(b)
-    units = {"suction": f"{sc} -> Pa", "water": wc + (" -> theta" if wc == "w_g_per_g" else "")}
-    return MeasuredData(pc=np.asarray(pc, float), value=np.asarray(val, float),
-                        quantity="saturation" if wc == "saturation" else "theta",
-                        branch=np.asarray(br), source=str(path), columns=units,
-                        porosity=porosity, dry_bulk_density=rho_b, water_density=rho_w,
-                        comments=comments)
+    return porosity, rho_b, rho_w
+
+
+def _point(path: Path, no: int, cells: list[str], cols, porosity, rho_b, rho_w):
+    """One data row as (suction [Pa], theta or S, branch), each value checked."""
+    header, sc, wc, ih, iw, ib = cols
+    if len(cells) != len(header):
+        raise MeasuredDataError(f"{path}:{no}: {len(cells)} values, the header has "
+                                f"{len(header)} ({','.join(header)})")
+    h = _number(cells[ih], path, no, sc)
+    w = _number(cells[iw], path, no, wc)
+    if sc == "pf":
+        h = 10.0 ** h * SUCTION_TO_PA["suction_cm"]
+    else:
+        if h < 0:
+            raise MeasuredDataError(f"{path}:{no}: {sc}: {cells[ih]}, allowed >= 0 "
+                                    "(suction, positive when unsaturated)")
+        h *= SUCTION_TO_PA[sc]
+    if wc == "w_g_per_g":
+        if w < 0:
+            raise MeasuredDataError(f"{path}:{no}: w_g_per_g: {cells[iw]}, allowed >= 0")
+        w = w * rho_b / rho_w
+        if w > 1:
+            raise MeasuredDataError(f"{path}:{no}: w_g_per_g: {cells[iw]} gives theta = "
+                                    f"{w:.4g} > 1 with dry bulk density {rho_b:g} kg/m^3")
+    elif not (0 <= w <= 1):
+        raise MeasuredDataError(f"{path}:{no}: {wc}: {cells[iw]}, allowed in [0, 1]"
+                                + (" (a percentage? divide by 100)" if w > 1 else ""))
+    if porosity is not None and wc != "saturation" and w > porosity + 1e-9:
+        raise MeasuredDataError(f"{path}:{no}: theta = {w:.4g} exceeds the porosity "
+                                f"{porosity:g}")
+    b = "drainage"
+    if ib is not None:
+        b = cells[ib].lower()
+        b = {"drying": "drainage", "wetting": "imbibition"}.get(b, b)
+        if b not in BRANCHES:
+            raise MeasuredDataError(f"{path}:{no}: branch: {cells[ib]!r}, allowed "
+                                    "drainage (drying) or imbibition (wetting)")
+    return h, w, b
 
 
 def _number(text: str, path: Path, no: int, col: str) -> float:

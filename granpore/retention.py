@@ -267,9 +267,24 @@ def fit_retention(pc, s_or_theta, model: str = "van_genuchten", *, upper: float 
     FitError
         Too few points, non-finite or negative suction, a flat curve, no convergence.
     """
-    from scipy.optimize import least_squares
-
     m = _model(model)
+    h, y, upper = _checked_points(pc, s_or_theta, quantity, upper, porosity)
+    prob = _Problem(m, h, y, upper, theta_s, theta_r)
+    k = prob.n_params
+    if h.size < k + 1:
+        raise FitError(f"{h.size} points: too few to fit {k} parameters of {model}")
+    if float(np.ptp(y)) < 1e-9:
+        raise FitError(f"flat curve: {quantity} spans only [{y.min():.6g}, {y.max():.6g}]")
+    hpos = h[h > 0]
+    if hpos.size < 2 or hpos.min() == hpos.max():
+        raise FitError("pc: fewer than two distinct suctions > 0")
+    hc = np.geomspace(hpos.min(), hpos.max(), 7)
+    best = prob.refine(prob.grid_starts(hc, model), n_refine, model)
+    return prob.result(model, best, quantity)
+
+
+def _checked_points(pc, s_or_theta, quantity, upper, porosity):
+    """(h, y, upper) as float arrays and the theta_s bound, FitError for bad points."""
     h = np.asarray(pc, dtype=np.float64).ravel()
     y = np.asarray(s_or_theta, dtype=np.float64).ravel()
     if h.shape != y.shape:
@@ -282,115 +297,136 @@ def fit_retention(pc, s_or_theta, model: str = "van_genuchten", *, upper: float 
         upper = float(porosity) if porosity is not None else 1.0
     if not (0 < upper <= 1):
         raise FitError(f"upper (porosity): {upper!r}, allowed in (0, 1]")
-    free_ends = [k for k, v in (("theta_s", theta_s), ("theta_r", theta_r)) if v is None]
-    k = len(m.shape) + len(free_ends)
-    if h.size < k + 1:
-        raise FitError(f"{h.size} points: too few to fit {k} parameters of {model}")
-    if float(np.ptp(y)) < 1e-9:
-        raise FitError(f"flat curve: {quantity} spans only [{y.min():.6g}, {y.max():.6g}]")
-    hpos = h[h > 0]
-    if hpos.size < 2 or hpos.min() == hpos.max():
-        raise FitError("pc: fewer than two distinct suctions > 0")
-    hc = np.geomspace(hpos.min(), hpos.max(), 7)
+    return h, y, upper
 
-    lo_sh = np.array([math.log(v) if lg else v for v, lg in zip(m.lower, m.log)])
-    hi_sh = np.array([math.log(v) if lg else v for v, lg in zip(m.upper, m.log)])
 
-    def to_x(shape):
-        return np.array([math.log(v) if lg else v for v, lg in zip(shape, m.log)])
+class _Problem:
+    """One fit: the model, the points, the end points (fixed or free) and the bounds of the
+    parameter vector p = (free end points, shape parameters, log-transformed where the model
+    says)."""
 
-    def to_shape(x):
-        return [math.exp(v) if lg else v for v, lg in zip(x, m.log)]
+    def __init__(self, m: Model, h, y, upper, theta_s, theta_r):
+        self.m, self.h, self.y, self.upper = m, h, y, upper
+        self.theta_s, self.theta_r = theta_s, theta_r
+        self.free_ends = [k for k, v in (("theta_s", theta_s), ("theta_r", theta_r))
+                          if v is None]
+        self.n_params = len(m.shape) + len(self.free_ends)
+        self.lo_sh = np.array([math.log(v) if lg else v for v, lg in zip(m.lower, m.log)])
+        self.hi_sh = np.array([math.log(v) if lg else v for v, lg in zip(m.upper, m.log)])
+        eps = 1e-12
+        lb = [0.0 if e == "theta_s" else 0.0 for e in self.free_ends] + list(self.lo_sh)
+        ub = [upper if e == "theta_s" else upper - eps for e in self.free_ends] + \
+            list(self.hi_sh)
+        self.lb, self.ub = np.asarray(lb, float), np.asarray(ub, float)
 
-    # 1) grid of shape starts, each with its best end points in closed form
-    cands = []
-    for shape in m.starts(hc):
-        x = np.clip(to_x(shape), lo_sh, hi_sh)
+    def to_x(self, shape):
+        return np.array([math.log(v) if lg else v for v, lg in zip(shape, self.m.log)])
+
+    def to_shape(self, x):
+        return [math.exp(v) if lg else v for v, lg in zip(x, self.m.log)]
+
+    def unpack(self, p):
+        nf = len(self.free_ends)
+        ends = dict(zip(self.free_ends, p[:nf]))
+        ts = ends.get("theta_s", self.theta_s)
+        tr = ends.get("theta_r", self.theta_r)
+        return ts, tr, self.to_shape(p[nf:])
+
+    def resid(self, p):
+        ts, tr, shape = self.unpack(p)
         with np.errstate(all="ignore"):
-            se = m.se(h, *to_shape(x))
-        if not np.all(np.isfinite(se)):
-            continue
-        ts, tr = _linear_ends(se, y, upper, theta_s, theta_r)
-        r = tr + (ts - tr) * se - y
-        cands.append((float(r @ r), x, ts, tr))
-    if not cands:
-        raise FitError(f"{model}: no start gives finite values")
-    cands.sort(key=lambda c: c[0])
-
-    # 2) bounded least squares over all parameters from the best distinct starts
-    eps = 1e-12
-    lb = [0.0 if e == "theta_s" else 0.0 for e in free_ends] + list(lo_sh)
-    ub = [upper if e == "theta_s" else upper - eps for e in free_ends] + list(hi_sh)
-    lb, ub = np.asarray(lb, float), np.asarray(ub, float)
-
-    def unpack(p):
-        ends = dict(zip(free_ends, p[:len(free_ends)]))
-        ts = ends.get("theta_s", theta_s)
-        tr = ends.get("theta_r", theta_r)
-        return ts, tr, to_shape(p[len(free_ends):])
-
-    def resid(p):
-        ts, tr, shape = unpack(p)
-        with np.errstate(all="ignore"):
-            r = tr + (ts - tr) * m.se(h, *shape) - y
+            r = tr + (ts - tr) * self.m.se(self.h, *shape) - self.y
         return np.where(np.isfinite(r), r, 1e3)
 
-    best = None
-    seen: list[np.ndarray] = []
-    for _cost, x, ts, tr in cands:
-        if len(seen) >= n_refine:
-            break
-        if any(np.allclose(x, s, rtol=0, atol=1e-3) for s in seen):
-            continue
-        seen.append(x)
-        ends0 = [ts if e == "theta_s" else tr for e in free_ends]
-        p0 = np.clip(np.r_[ends0, x], lb + 1e-12, ub - 1e-12)
-        try:
-            r = least_squares(resid, p0, bounds=(lb, ub), method="trf", x_scale="jac",
-                              ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=100 * p0.size)
-        except (ValueError, FloatingPointError):    # pragma: no cover - scipy guard
-            continue
-        if best is None or r.cost < best.cost:
+    def grid_starts(self, hc, model):
+        """Step 1: the model's grid of shape starts, each with its best end points in closed
+        form, sorted by their sum of squares."""
+        cands = []
+        for shape in self.m.starts(hc):
+            x = np.clip(self.to_x(shape), self.lo_sh, self.hi_sh)
+            with np.errstate(all="ignore"):
+                se = self.m.se(self.h, *self.to_shape(x))
+            if not np.all(np.isfinite(se)):
+                continue
+            ts, tr = _linear_ends(se, self.y, self.upper, self.theta_s, self.theta_r)
+            r = tr + (ts - tr) * se - self.y
+            cands.append((float(r @ r), x, ts, tr))
+        if not cands:
+            raise FitError(f"{model}: no start gives finite values")
+        cands.sort(key=lambda c: c[0])
+        return cands
+
+    def refine(self, cands, n_refine, model):
+        """Steps 2-3: bounded least squares over all parameters from the best `n_refine`
+        distinct starts, then the best polished to tight tolerances."""
+        from scipy.optimize import least_squares
+
+        lb, ub = self.lb, self.ub
+        best = None
+        seen: list[np.ndarray] = []
+        for _cost, x, ts, tr in cands:
+            if len(seen) >= n_refine:
+                break
+            if any(np.allclose(x, s, rtol=0, atol=1e-3) for s in seen):
+                continue
+            seen.append(x)
+            ends0 = [ts if e == "theta_s" else tr for e in self.free_ends]
+            p0 = np.clip(np.r_[ends0, x], lb + 1e-12, ub - 1e-12)
+            try:
+                r = least_squares(self.resid, p0, bounds=(lb, ub), method="trf",
+                                  x_scale="jac", ftol=1e-10, xtol=1e-10, gtol=1e-10,
+                                  max_nfev=100 * p0.size)
+            except (ValueError, FloatingPointError):    # pragma: no cover - scipy guard
+                continue
+            if best is None or r.cost < best.cost:
+                best = r
+        if best is None or not np.all(np.isfinite(best.x)):
+            raise FitError(f"{model}: least squares did not converge")
+        r = least_squares(self.resid, np.clip(best.x, lb, ub), bounds=(lb, ub), method="trf",
+                          x_scale="jac", ftol=1e-15, xtol=1e-15, gtol=1e-15,
+                          max_nfev=100 * best.x.size)
+        if r.cost <= best.cost and np.all(np.isfinite(r.x)):
             best = r
-    if best is None or not np.all(np.isfinite(best.x)):
-        raise FitError(f"{model}: least squares did not converge")
-    # 3) polish the best to tight tolerances
-    r = least_squares(resid, np.clip(best.x, lb, ub), bounds=(lb, ub), method="trf",
-                      x_scale="jac", ftol=1e-15, xtol=1e-15, gtol=1e-15,
-                      max_nfev=100 * best.x.size)
-    if r.cost <= best.cost and np.all(np.isfinite(r.x)):
-        best = r
-    ts, tr, shape = unpack(best.x)
-    if not ts > tr:
-        raise FitError(f"{model}: end points theta_s = {ts:.6g} <= theta_r = {tr:.6g}")
-    params = {"theta_s": float(ts), "theta_r": float(tr),
-              **{n: float(v) for n, v in zip(m.shape, shape)}}
-    swap = model == "durner" and params["alpha1"] < params["alpha2"]
-    if swap:                                    # mode 1: the coarse pores (larger alpha)
-        params.update(w1=1.0 - params["w1"], alpha1=params["alpha2"], n1=params["n2"],
-                      alpha2=params["alpha1"], n2=params["n1"])
-    res = resid(best.x)
-    sse = float(res @ res)
-    ss_tot = float(((y - y.mean()) ** 2).sum())
-    r2 = 1.0 - sse / ss_tot
-    names = list(free_ends) + list(m.shape)
-    logs = [False] * len(free_ends) + list(m.log)
-    err = _stderr(best.jac, sse, h.size, k)
-    rename = {"alpha1": "alpha2", "alpha2": "alpha1", "n1": "n2", "n2": "n1"} if swap else {}
-    names = [rename.get(nm, nm) for nm in names]
-    stderr = {}
-    for name, e, lg in zip(names, err, logs):
-        stderr[name] = float(e * params[name]) if lg else float(e)
-    tol = 1e-6 * np.maximum(1.0, np.abs(ub - lb))
-    at_b = [nm for nm, v, lo, hi, t in zip(names, best.x, lb, ub, tol)
-            if v - lo < t or hi - v < t]
-    n = h.size
-    aic = n * math.log(max(sse, 1e-300) / n) + 2 * k
-    aicc = aic + 2 * k * (k + 1) / (n - k - 1) if n - k - 1 > 0 else float("inf")
-    fixed = [e for e, v in (("theta_s", theta_s), ("theta_r", theta_r)) if v is not None]
-    return RetentionFit(model=model, params=params, stderr=stderr, r2=float(r2), sse=sse,
-                        aic=float(aic), aicc=float(aicc), n_points=int(n), n_params=int(k),
-                        quantity=quantity, upper=float(upper), fixed=fixed, at_bounds=at_b)
+        return best
+
+    def result(self, model, best, quantity) -> RetentionFit:
+        """The RetentionFit of the optimum `best`: parameters (Durner's modes ordered),
+        standard errors, R^2, AIC / AICc, parameters at their bounds."""
+        ts, tr, shape = self.unpack(best.x)
+        if not ts > tr:
+            raise FitError(f"{model}: end points theta_s = {ts:.6g} <= theta_r = {tr:.6g}")
+        params = {"theta_s": float(ts), "theta_r": float(tr),
+                  **{n: float(v) for n, v in zip(self.m.shape, shape)}}
+        swap = model == "durner" and params["alpha1"] < params["alpha2"]
+        if swap:                                    # mode 1: the coarse pores (larger alpha)
+            params.update(w1=1.0 - params["w1"], alpha1=params["alpha2"], n1=params["n2"],
+                          alpha2=params["alpha1"], n2=params["n1"])
+        h, y, k = self.h, self.y, self.n_params
+        res = self.resid(best.x)
+        sse = float(res @ res)
+        ss_tot = float(((y - y.mean()) ** 2).sum())
+        r2 = 1.0 - sse / ss_tot
+        names = list(self.free_ends) + list(self.m.shape)
+        logs = [False] * len(self.free_ends) + list(self.m.log)
+        err = _stderr(best.jac, sse, h.size, k)
+        rename = {"alpha1": "alpha2", "alpha2": "alpha1", "n1": "n2", "n2": "n1"} if swap \
+            else {}
+        names = [rename.get(nm, nm) for nm in names]
+        stderr = {}
+        for name, e, lg in zip(names, err, logs):
+            stderr[name] = float(e * params[name]) if lg else float(e)
+        tol = 1e-6 * np.maximum(1.0, np.abs(self.ub - self.lb))
+        at_b = [nm for nm, v, lo, hi, t in zip(names, best.x, self.lb, self.ub, tol)
+                if v - lo < t or hi - v < t]
+        n = h.size
+        aic = n * math.log(max(sse, 1e-300) / n) + 2 * k
+        aicc = aic + 2 * k * (k + 1) / (n - k - 1) if n - k - 1 > 0 else float("inf")
+        fixed = [e for e, v in (("theta_s", self.theta_s), ("theta_r", self.theta_r))
+                 if v is not None]
+        return RetentionFit(model=model, params=params, stderr=stderr, r2=float(r2),
+                            sse=sse, aic=float(aic), aicc=float(aicc), n_points=int(n),
+                            n_params=int(k), quantity=quantity, upper=float(self.upper),
+                            fixed=fixed, at_bounds=at_b)
 
 
 def fit_models(pc, s_or_theta, models: Sequence[str] | None = None, **kw) -> dict[str, Any]:

@@ -243,6 +243,8 @@ def _fit_free_ends(pc, s, s_r, s_max, process, sampling) -> VGFit:
 
 
 def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
+    """Bounded least squares of (log alpha, n, free end points) on the points with Pc > 0,
+    from four starts of n; the best optimum with its standard errors."""
     from scipy.optimize import least_squares
 
     if not (np.all(np.isfinite(pc)) and np.all(np.isfinite(s))):
@@ -258,24 +260,7 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
         raise FitError(f"flat curve: S spans only [{lo_s:.6g}, {hi_s:.6g}]")
     if s_r is not None and s_max is not None and not s_max > s_r:
         raise FitError(f"end points s_r = {s_r:.6g}, s_max = {s_max:.6g}: need s_max > s_r")
-    if s_r is not None and s_max is not None:
-        se_pts = (s - s_r) / (s_max - s_r)
-    else:
-        se_pts = (s - lo_s) / (hi_s - lo_s)
-    # start: alpha from Pc at S_e ~ 1/2 (geometric mean of the bracketing points)
-    order = np.argsort(pc)
-    mid = order[np.argmin(np.abs(se_pts[order] - 0.5))]
-    x0 = [np.log(1.0 / pc[mid]), 4.0]
-    lb, ub = [np.log(1e-12), N_MIN], [np.log(1e6), N_MAX]
-    if "s_r" in free_ends:
-        x0.append(max(0.0, lo_s - 1e-3))
-        lb.append(0.0)
-        ub.append(lo_s + 1e-12)
-    if "s_max" in free_ends:
-        x0.append(min(1.0, hi_s + 1e-3))
-        lb.append(hi_s - 1e-12)
-        ub.append(1.0)
-    x0 = np.clip(np.asarray(x0, float), np.asarray(lb) + 1e-12, np.asarray(ub) - 1e-12)
+    x0, lb, ub = _start(pc, s, s_r, s_max, free_ends)
 
     def unpack(x):
         a, n = np.exp(x[0]), x[1]
@@ -308,12 +293,46 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
     if best is None or not best.success or not np.all(np.isfinite(best.x)):
         raise FitError(f"least squares did not converge ({getattr(best, 'message', '')})")
     a, n, sr, sm = unpack(best.x)
+    r2, stderr = _quality(best, s, a, ["log_alpha", "n", *free_ends])
+    return VGFit(process=process, alpha=float(a), n=float(n), s_r=float(sr), s_max=float(sm),
+                 r2=float(r2), stderr=stderr, n_points=int(pc.size), sampling=sampling,
+                 endpoints=endpoints)
+
+
+def _start(pc, s, s_r, s_max, free_ends):
+    """(x0, lower, upper) of (log alpha, n, free end points): alpha from the Pc at S_e ~ 1/2,
+    n = 4, free end points just outside the data (S_r <= min S, S_max >= max S)."""
+    lo_s, hi_s = float(s.min()), float(s.max())
+    if s_r is not None and s_max is not None:
+        se_pts = (s - s_r) / (s_max - s_r)
+    else:
+        se_pts = (s - lo_s) / (hi_s - lo_s)
+    # start: alpha from Pc at S_e ~ 1/2 (geometric mean of the bracketing points)
+    order = np.argsort(pc)
+    mid = order[np.argmin(np.abs(se_pts[order] - 0.5))]
+    x0 = [np.log(1.0 / pc[mid]), 4.0]
+    lb, ub = [np.log(1e-12), N_MIN], [np.log(1e6), N_MAX]
+    if "s_r" in free_ends:
+        x0.append(max(0.0, lo_s - 1e-3))
+        lb.append(0.0)
+        ub.append(lo_s + 1e-12)
+    if "s_max" in free_ends:
+        x0.append(min(1.0, hi_s + 1e-3))
+        lb.append(hi_s - 1e-12)
+        ub.append(1.0)
+    x0 = np.clip(np.asarray(x0, float), np.asarray(lb) + 1e-12, np.asarray(ub) - 1e-12)
+    return x0, lb, ub
+
+
+def _quality(best, s, a, names):
+    """(R^2, standard errors by name) of a least-squares optimum: s^2 (J^T J)^-1, inf where
+    singular; alpha's from log alpha's by the chain rule (`a` = alpha)."""
+    npar = len(names)
     res = best.fun
     ss_res = float(res @ res)
     ss_tot = float(((s - s.mean()) ** 2).sum())
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 0.0
-    dof = pc.size - npar
-    names = ["log_alpha", "n", *free_ends]
+    dof = s.size - npar
     try:
         cov = np.linalg.inv(best.jac.T @ best.jac) * (ss_res / dof if dof > 0 else np.inf)
         var = np.diag(cov)
@@ -323,6 +342,4 @@ def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
     err = np.where(np.isfinite(err), err, np.inf)
     stderr = {k: float(v) for k, v in zip(names, err)}
     stderr["alpha"] = float(a * stderr.pop("log_alpha"))
-    return VGFit(process=process, alpha=float(a), n=float(n), s_r=float(sr), s_max=float(sm),
-                 r2=float(r2), stderr=stderr, n_points=int(pc.size), sampling=sampling,
-                 endpoints=endpoints)
+    return r2, stderr

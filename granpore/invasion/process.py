@@ -205,6 +205,8 @@ def _levels(pc, direction: str, gamma: float) -> np.ndarray:
 
 def _run(network: PoreNetwork, direction: str, gamma, preset, initial, pc, name,
          protocol=None, sweeps=None) -> Curve:
+    """One process: checked arguments, then the sweeps protocol or the event / step solver
+    (`algorithm.solve`), its invasion groups turned into Pc-S points and a Curve."""
     if not isinstance(network, PoreNetwork):
         raise ValueError(f"network: {type(network).__name__}, allowed a PoreNetwork")
     gamma = _check_gamma(gamma)
@@ -215,77 +217,29 @@ def _run(network: PoreNetwork, direction: str, gamma, preset, initial, pc, name,
         raise ValueError("pc: Pc levels given with protocol 'event'; the event curve has no "
                          "levels (use protocol 'steps' or 'sweeps')")
     if protocol == "sweeps":
-        from .sweeps import SweepSwitches, initial_flags, run_sweeps
-
-        if pc is None:
-            raise ValueError("pc: the sweeps protocol needs Pc levels [Pa] (pc=...; "
-                             "run_processes(protocol='sweeps') places them)")
-        sw = SweepSwitches.coerce(sweeps)
-        water0, pc_start, src = _initial(network, direction, initial)
-        return run_sweeps(network, direction, gamma, conv, water0, initial_flags(initial),
-                          _levels(pc, direction, gamma), sw,
-                          name or _name(direction, initial, src), pc_start)
+        return _run_sweeps(network, direction, gamma, conv, initial, pc, name, sweeps)
     topo = topology(network)
     edge_open = throat_open(network)[topo.throat]
     water0, pc_start, src = _initial(network, direction, initial)
     if isinstance(initial, State) and initial.trapped is not None:
         _check_trapped(topo, edge_open, water0, np.asarray(initial.trapped, dtype=bool))
-    sign = 1.0 if direction == "drainage" else -1.0
     if direction == "drainage":
         invader0, inv_res, def_res = ~water0, topo.top, topo.bottom
     else:
         invader0, inv_res, def_res = water0, topo.bottom, topo.top
-    thr = directed_thresholds(network, conv, direction, topo.nbr, topo.throat)
-    if not edge_open.all():
-        thr[~edge_open] = np.inf
-    key = sign * thr                       # smallest key first; drainage Pc/gamma, imb -Pc/gamma
-    if pc is None:
-        levels = None
-        qkey = key
-    else:
-        levels = _levels(pc, direction, gamma)
-        lkeys = sign * levels / gamma      # ascending
-        q = np.searchsorted(lkeys, key, side="left").astype(np.float64)
-        q[q >= levels.size] = np.inf
-        q[~np.isfinite(key)] = np.inf
-        qkey = q
+    levels, qkey = _queue_keys(network, conv, direction, topo, edge_open, pc, gamma)
     groups = solve(topo, np.ascontiguousarray(qkey), edge_open, invader0, inv_res, def_res,
                    levels is not None)
-
-    ng = groups.key.size
-    gid = np.repeat(np.arange(ng), np.diff(groups.start))
-    vint = topo.internal_volume
-    dvol = np.bincount(gid, weights=np.where(topo.internal[groups.units],
-                                             topo.volume[groups.units], 0.0), minlength=ng)
-    w0 = float(topo.volume[topo.internal & water0].sum())
-    if direction == "drainage":
-        s_groups = np.clip((w0 - np.cumsum(dvol)) / vint, 0.0, 1.0)
-    else:
-        s_groups = np.clip((w0 + np.cumsum(dvol)) / vint, 0.0, 1.0)
-    s0 = min(max(w0 / vint, 0.0), 1.0)
-
-    if levels is None:
-        k0 = -np.inf if pc_start is None else sign * pc_start / gamma
-        run = np.maximum.accumulate(np.concatenate([[k0], groups.key]))[1:]
-        pc_groups = sign * run * gamma
-        if pc_start is not None:                 # exactly the reversal Pc, no round trip
-            pc_groups[run == k0] = pc_start
-        pc_pts, s_pts = pc_groups, s_groups
-        point_of_group = np.arange(ng)
-    else:
-        gl = groups.key.astype(np.int64)
-        pc_groups = levels[gl]
-        pc_pts = levels.copy()
-        idx = np.searchsorted(gl, np.arange(levels.size), side="right")
-        s_pts = np.concatenate([[s0], s_groups])[idx]
-        point_of_group = gl
-
+    s_groups, s0 = _group_saturations(topo, groups, water0, direction)
+    pc_groups, pc_pts, s_pts, point_of_group = _points(groups, levels, pc_start, direction,
+                                                       gamma, s_groups, s0)
     water = water0.copy()
     water[groups.units] = direction == "imbibition"
     if direction == "drainage":
         trapped_water, trapped_air = groups.trapped_defender, groups.trapped_invader
     else:
         trapped_water, trapped_air = groups.trapped_invader, groups.trapped_defender
+    gid = np.repeat(np.arange(groups.key.size), np.diff(groups.start))
     pore_pc = np.full(topo.n_pores, np.nan)
     pore_pc[groups.units] = pc_groups[gid]
     pore_event = np.full(topo.n_pores, -1, dtype=np.int64)
@@ -298,10 +252,77 @@ def _run(network: PoreNetwork, direction: str, gamma, preset, initial, pc, name,
         preset=conv_name, convention_spec=asdict(conv), direction=direction,
         protocol="event" if levels is None else "steps", pore_pc=pore_pc,
         pore_event=pore_event, initial_water=water0, s_initial=s0, pc_start=pc_start,
-        pc_levels=levels, stats={"n_events": ng, "restarts": groups.restarts,
+        pc_levels=levels, stats={"n_events": int(groups.key.size), "restarts": groups.restarts,
                                  "n_invaded": int(groups.units.size),
                                  "searches": groups.searches},
         graph=(topo, edge_open))
+
+
+def _run_sweeps(network, direction, gamma, conv, initial, pc, name, sweeps) -> Curve:
+    """The sweeps protocol (granpore.invasion.sweeps) on the levels `pc`."""
+    from .sweeps import SweepSwitches, initial_flags, run_sweeps
+
+    if pc is None:
+        raise ValueError("pc: the sweeps protocol needs Pc levels [Pa] (pc=...; "
+                         "run_processes(protocol='sweeps') places them)")
+    sw = SweepSwitches.coerce(sweeps)
+    water0, pc_start, src = _initial(network, direction, initial)
+    return run_sweeps(network, direction, gamma, conv, water0, initial_flags(initial),
+                      _levels(pc, direction, gamma), sw,
+                      name or _name(direction, initial, src), pc_start)
+
+
+def _queue_keys(network, conv, direction, topo, edge_open, pc, gamma):
+    """(levels or None, the solver's key per directed throat): smallest first; the event
+    protocol's key is sign x threshold (Pc / gamma, sign -1 in imbibition), the step
+    protocol's the index of the first level that opens the throat (inf: none does)."""
+    sign = 1.0 if direction == "drainage" else -1.0
+    thr = directed_thresholds(network, conv, direction, topo.nbr, topo.throat)
+    if not edge_open.all():
+        thr[~edge_open] = np.inf
+    key = sign * thr                       # smallest key first; drainage Pc/gamma, imb -Pc/gamma
+    if pc is None:
+        return None, key
+    levels = _levels(pc, direction, gamma)
+    lkeys = sign * levels / gamma          # ascending
+    q = np.searchsorted(lkeys, key, side="left").astype(np.float64)
+    q[q >= levels.size] = np.inf
+    q[~np.isfinite(key)] = np.inf
+    return levels, q
+
+
+def _group_saturations(topo, groups, water0, direction):
+    """(S after each invasion group, S at the start): water volume of the internal units over
+    their void volume, clipped to [0, 1]."""
+    ng = groups.key.size
+    gid = np.repeat(np.arange(ng), np.diff(groups.start))
+    vint = topo.internal_volume
+    dvol = np.bincount(gid, weights=np.where(topo.internal[groups.units],
+                                             topo.volume[groups.units], 0.0), minlength=ng)
+    w0 = float(topo.volume[topo.internal & water0].sum())
+    if direction == "drainage":
+        s_groups = np.clip((w0 - np.cumsum(dvol)) / vint, 0.0, 1.0)
+    else:
+        s_groups = np.clip((w0 + np.cumsum(dvol)) / vint, 0.0, 1.0)
+    return s_groups, min(max(w0 / vint, 0.0), 1.0)
+
+
+def _points(groups, levels, pc_start, direction, gamma, s_groups, s0):
+    """(Pc of each group, Pc of each point, S of each point, point of each group). Event
+    curve: one point per group at the running extreme of the thresholds (from the reversal
+    Pc of a scanning curve); step curve: one point per level."""
+    sign = 1.0 if direction == "drainage" else -1.0
+    if levels is None:
+        k0 = -np.inf if pc_start is None else sign * pc_start / gamma
+        run = np.maximum.accumulate(np.concatenate([[k0], groups.key]))[1:]
+        pc_groups = sign * run * gamma
+        if pc_start is not None:                 # exactly the reversal Pc, no round trip
+            pc_groups[run == k0] = pc_start
+        return pc_groups, pc_groups, s_groups, np.arange(groups.key.size)
+    gl = groups.key.astype(np.int64)
+    idx = np.searchsorted(gl, np.arange(levels.size), side="right")
+    s_pts = np.concatenate([[s0], s_groups])[idx]
+    return levels[gl], levels.copy(), s_pts, gl
 
 
 def _check_trapped(topo, edge_open, water, trapped) -> None:
