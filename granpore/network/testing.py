@@ -69,46 +69,23 @@ def rsa_packing(n: int, radius: float | np.ndarray = 1.0, box: float | tuple = 1
     lengths = np.broadcast_to(np.asarray(box, float), (3,)).copy()
     per = np.broadcast_to(periodic, (3,))
     order = np.argsort(-radii, kind="stable")
-    rmax = radii.max()
-    # simple cell list for rejection tests
-    cell = 2.0 * rmax
-    ncell = np.maximum((lengths // cell).astype(int), 1)
-    buckets: dict[tuple, list[int]] = {}
     pos = np.zeros((n, 3))
-    placed = 0
+    placed_x = np.zeros((n, 3))            # the placed centres and radii, in placing order
+    placed_r = np.zeros(n)
     tries = 0
-    for i in order:
+    for k, i in enumerate(order):
         r = radii[i]
+        lo = np.where(per, 0.0, r)
+        hi = np.where(per, lengths, lengths - r)
         while True:
             tries += 1
             if tries > max_tries:
                 raise PackingError(f"n: {n} spheres do not fit by RSA in box {lengths.tolist()}")
-            lo = np.where(per, 0.0, r)
-            hi = np.where(per, lengths, lengths - r)
             p = lo + rng.random(3) * (hi - lo)
-            c = tuple((p / lengths * ncell).astype(int) % ncell)
-            ok = True
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    for dz in (-1, 0, 1):
-                        key = ((c[0] + dx) % ncell[0], (c[1] + dy) % ncell[1],
-                               (c[2] + dz) % ncell[2])
-                        for j in buckets.get(key, ()):
-                            d = pos[j] - p
-                            d = minimum_image(d, lengths, per)
-                            if d @ d < (r + radii[j]) ** 2:
-                                ok = False
-                                break
-                        if not ok:
-                            break
-                    if not ok:
-                        break
-                if not ok:
-                    break
-            if ok:
-                pos[i] = p
-                buckets.setdefault(c, []).append(i)
-                placed += 1
+            d = minimum_image(placed_x[:k] - p, lengths, per)
+            if not np.any(np.einsum("ij,ij->i", d, d) < (r + placed_r[:k]) ** 2):
+                pos[i] = placed_x[k] = p
+                placed_r[k] = r
                 break
     return Packing(pos, radii, np.zeros(3), lengths, tuple(bool(b) for b in per),
                    {"source": "rsa", "seed": seed})
