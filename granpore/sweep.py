@@ -344,97 +344,22 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
     (out / "scenes").mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     cat = Catalog(out / "catalog.sqlite")
-    status = cat.status()
-    cache_dir = str(out / "cache")
-
-    def done(s: Scene) -> bool:
-        return status.get(s.hash()) == "done" and (_scene_dir(out, s) / "DONE").is_file()
-
-    todo = [i for i, s in enumerate(sw.scenes)
-            if not done(s) and (sw.retry_failed or status.get(s.hash()) != "failed")]
-    for i, s in enumerate(sw.scenes):
-        if s.hash() not in status or i in todo:
-            cat.upsert(hash=s.hash(), name=s.name, params=sw.params[i], status="pending",
-                       error=None)
-    n_skip = len(sw.scenes) - len(todo)
-    log.info("sweep %s: %d scenes, %d to run, %d done or failed before", sw.name,
-             len(sw.scenes), len(todo), n_skip)
+    todo, n_skip = _pending(sw, cat, out)
     if not todo:
         _export(cat, out)
         return cat
 
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["OMP_WAIT_POLICY"] = "passive"
-    from dask.distributed import Client, LocalCluster, as_completed
-
     if logging.getLogger("distributed").getEffectiveLevel() < logging.WARNING:
         logging.getLogger("distributed").setLevel(logging.WARNING)  # no scheduler chatter
     cluster = client = None
     try:
-        if scheduler:
-            try:
-                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise SchedulerError(f"--scheduler: {scheduler!r}: no Dask scheduler answered "
-                                     f"within {SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}),"
-                                     " allowed: the address of a running scheduler, e.g. "
-                                     "tcp://host:8786") from None
-        else:
-            n = workers or os.cpu_count() or 1
-            with _worker_start_guard():
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
-        futures = {}
-        ref_of: dict[int, int] = {}
-        if sw.similarity:
-            for idx in sw.groups.values():
-                for j in idx[1:]:
-                    ref_of[j] = idx[0]
-        def submit(i, ref_future=None):
-            s = sw.scenes[i]
-            args = [s.to_toml(), str(s.path) if s.path else None, str(out), cache_dir]
-            if i in ref_of:
-                r = sw.scenes[ref_of[i]]
-                return client.submit(_run_derived, *args, ref_future, str(_scene_dir(out, r)),
-                                     r.material["absorption_ratio"], key=f"scene-{s.hash()}",
-                                     retries=1, pure=False)
-            return client.submit(run_one, *args, key=f"scene-{s.hash()}", retries=1, pure=False)
-
-        ref_futures = {}
-        for i in todo:
-            if i in ref_of:
-                continue
-            futures[submit(i)] = i
-            ref_futures[i] = next(f for f, k in futures.items() if k == i)
-        for i in todo:
-            if i in ref_of:
-                rf = ref_futures.get(ref_of[i])
-                futures[submit(i, rf)] = i
+        cluster, client = _connect(scheduler, workers)
+        futures = _submit(client, sw, todo, out, str(out / "cache"))
         for i in todo:
             cat.upsert(hash=sw.scenes[i].hash(), status="running", started=time.time())
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(sw.scenes), initial=n_skip, unit="scene", desc=sw.name)
-        for fut in as_completed(list(futures)):
-            i = futures[fut]
-            s = sw.scenes[i]
-            try:
-                row = fut.result()
-            except Exception as exc:  # worker died twice, cancelled, ...
-                row = {"hash": s.hash(), "name": s.name, "status": "failed",
-                       "error": f"{type(exc).__name__}: {exc}", "finished": time.time()}
-            row["params"] = sw.params[i]
-            cat.upsert(**row)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"{row['status']}: {s.name}")
-            if row["status"] == "failed":
-                log.warning("%s failed: %s", s.name, row.get("error"))
-        if bar is not None:
-            bar.close()
+        _collect(futures, sw, cat, progress, n_skip)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop quietly, the catalog stays resumable
         for name in ("distributed", "tornado", "asyncio"):
             logging.getLogger(name).setLevel(logging.CRITICAL)
@@ -450,6 +375,109 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
             cluster.close()
     _export(cat, out)
     return cat
+
+
+def _pending(sw: Sweep, cat: Catalog, out: Path) -> tuple[list[int], int]:
+    """(indices of the scenes to run, how many are skipped): every scene not done (its row
+    'done' and its DONE file there), failed ones only with retry_failed; their rows are
+    (re)set to pending."""
+    status = cat.status()
+
+    def done(s: Scene) -> bool:
+        return status.get(s.hash()) == "done" and (_scene_dir(out, s) / "DONE").is_file()
+
+    todo = [i for i, s in enumerate(sw.scenes)
+            if not done(s) and (sw.retry_failed or status.get(s.hash()) != "failed")]
+    for i, s in enumerate(sw.scenes):
+        if s.hash() not in status or i in todo:
+            cat.upsert(hash=s.hash(), name=s.name, params=sw.params[i], status="pending",
+                       error=None)
+    n_skip = len(sw.scenes) - len(todo)
+    log.info("sweep %s: %d scenes, %d to run, %d done or failed before", sw.name,
+             len(sw.scenes), len(todo), n_skip)
+    return todo, n_skip
+
+
+def _connect(scheduler: str | None, workers: int | None):
+    """(cluster or None, client): the running scheduler named, else a LocalCluster of
+    `workers` single-threaded processes (default one per core)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return None, Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SchedulerError(f"--scheduler: {scheduler!r}: no Dask scheduler answered "
+                                 f"within {SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}),"
+                                 " allowed: the address of a running scheduler, e.g. "
+                                 "tcp://host:8786") from None
+    n = workers or os.cpu_count() or 1
+    with _worker_start_guard():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    return cluster, Client(cluster)
+
+
+def _submit(client, sw: Sweep, todo: list[int], out: Path, cache_dir: str) -> dict:
+    """Submit the scenes to run: {future: scene index}. With similarity groups, a derived
+    scene waits for its group's reference (the scene it is derived from)."""
+    ref_of: dict[int, int] = {}
+    if sw.similarity:
+        for idx in sw.groups.values():
+            for j in idx[1:]:
+                ref_of[j] = idx[0]
+
+    def submit(i, ref_future=None):
+        s = sw.scenes[i]
+        args = [s.to_toml(), str(s.path) if s.path else None, str(out), cache_dir]
+        if i in ref_of:
+            r = sw.scenes[ref_of[i]]
+            return client.submit(_run_derived, *args, ref_future, str(_scene_dir(out, r)),
+                                 r.material["absorption_ratio"], key=f"scene-{s.hash()}",
+                                 retries=1, pure=False)
+        return client.submit(run_one, *args, key=f"scene-{s.hash()}", retries=1, pure=False)
+
+    futures = {}
+    ref_futures = {}
+    for i in todo:
+        if i in ref_of:
+            continue
+        futures[submit(i)] = i
+        ref_futures[i] = next(f for f, k in futures.items() if k == i)
+    for i in todo:
+        if i in ref_of:
+            rf = ref_futures.get(ref_of[i])
+            futures[submit(i, rf)] = i
+    return futures
+
+
+def _collect(futures: dict, sw: Sweep, cat: Catalog, progress: bool, n_skip: int) -> None:
+    """Write each scene's row to the catalog as it finishes (a worker that died twice: a
+    failed row naming the error), with a progress bar if asked."""
+    from dask.distributed import as_completed
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(sw.scenes), initial=n_skip, unit="scene", desc=sw.name)
+    for fut in as_completed(list(futures)):
+        i = futures[fut]
+        s = sw.scenes[i]
+        try:
+            row = fut.result()
+        except Exception as exc:  # worker died twice, cancelled, ...
+            row = {"hash": s.hash(), "name": s.name, "status": "failed",
+                   "error": f"{type(exc).__name__}: {exc}", "finished": time.time()}
+        row["params"] = sw.params[i]
+        cat.upsert(**row)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"{row['status']}: {s.name}")
+        if row["status"] == "failed":
+            log.warning("%s failed: %s", s.name, row.get("error"))
+    if bar is not None:
+        bar.close()
 
 
 def failed_scenes(cat: Catalog, sw: Sweep) -> list[str]:
