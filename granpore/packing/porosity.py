@@ -73,9 +73,13 @@ def monte_carlo_void_porosity(packing: Packing, n_samples: int = 200_000,
         if packing.periodic[a]:
             pts[:, a] = np.mod(pts[:, a], box[a])
     inside = np.zeros(n_samples, bool)
-    for k, nb in enumerate(tree.query_ball_point(pts, rmax)):
-        if nb:
-            d = minimum_image(x[nb] - pts[k], box, packing.periodic)
-            inside[k] = np.any(np.einsum("ij,ij->i", d, d) < packing.radii[nb] ** 2)
+    for lo in range(0, n_samples, 20_000):        # (point, ball) pairs, a chunk at a time
+        near = tree.query_ball_point(pts[lo:lo + 20_000], rmax)
+        k = lo + np.repeat(np.arange(len(near)), [len(nb) for nb in near])
+        if k.size == 0:
+            continue
+        nb = np.concatenate([np.asarray(b, dtype=np.intp) for b in near])
+        d = minimum_image(x[nb] - pts[k], box, packing.periodic)
+        inside[k[np.einsum("ij,ij->i", d, d) < packing.radii[nb] ** 2]] = True
     phi = 1.0 - inside.mean()
     return float(phi), float(np.sqrt(phi * (1 - phi) / n_samples))
