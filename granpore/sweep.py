@@ -65,6 +65,7 @@ SCHEDULER_TIMEOUT_S = 5.0
 
 @dataclass
 class Sweep:
+    """A loaded sweep: its base scene, the expanded scenes and the varied values of each."""
     name: str
     base: Scene
     scenes: list[Scene]
@@ -162,9 +163,11 @@ class Catalog:
         self.db.commit()
 
     def status(self) -> dict[str, str]:
+        """Status of every scene in the catalog, by scene hash."""
         return dict(self.db.execute("SELECT hash, status FROM scenes"))
 
     def upsert(self, **row: Any) -> None:
+        """Insert or update one scene's row (keyed by hash); dict values stored as JSON."""
         for k in ("params", "fits", "packing", "timings"):
             if k in row and not isinstance(row[k], str | type(None)):
                 row[k] = json.dumps(row[k], default=_json_default)
@@ -176,12 +179,14 @@ class Catalog:
                             f"ON CONFLICT(hash) DO UPDATE SET {upd}", list(row.values()))
 
     def frame(self):
+        """The catalog as a pandas DataFrame, one row per scene, by name."""
         import pandas as pd
 
         df = pd.read_sql_query("SELECT * FROM scenes ORDER BY name", self.db)
         return df
 
     def close(self) -> None:
+        """Close the sqlite connection."""
         self.db.close()
 
 
@@ -306,20 +311,31 @@ def scale_network(net, s: float):
 # ----------------------------------------------------------------------------- driver
 def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | None = None,
               workers: int | None = None, progress: bool = True) -> Catalog:
-    """Run every scene of a sweep not yet done; returns the catalog.
+    """Run every scene of a sweep not yet done, on a Dask cluster; resumable.
 
     Parameters
     ----------
-    sweep : path or Sweep
-        The sweep file (TOML) or a loaded :class:`Sweep`.
-    out : path
-        Output folder: ``catalog.sqlite``, ``scenes/<name>/`` and the shared stage ``cache/``.
+    sweep : str, Path or Sweep
+        A sweep TOML file (a base scene and the values to vary) or a loaded `Sweep`.
+    out : str or Path
+        Output folder: catalog.sqlite, one folder per scene under scenes/, the stage cache.
+        Scenes already done there are skipped; a killed run resumes with the same call.
     scheduler : str, optional
-        Address of a running Dask scheduler (``tcp://host:8786``); default a local cluster.
+        Address of a running Dask scheduler (default: a LocalCluster on this machine).
     workers : int, optional
-        Local worker processes (default one per core); ignored with `scheduler`.
+        Worker processes of the LocalCluster, >= 1 (None: one per core).
     progress : bool
-        Show a progress bar.
+        Show a progress bar (tqdm) over the scenes.
+
+    Returns
+    -------
+    Catalog
+        The sqlite catalog: one row per scene with its status, fits and timings.
+
+    Raises
+    ------
+    SweepError
+        Bad `workers`; SchedulerError (a SweepError) for an unreachable scheduler.
     """
     sw = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
     if workers is not None and workers < 1:
@@ -328,10 +344,7 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
     (out / "scenes").mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     cat = Catalog(out / "catalog.sqlite")
-    todo = _pending_scenes(sw, cat, out)
-    n_skip = len(sw.scenes) - len(todo)
-    log.info("sweep %s: %d scenes, %d to run, %d done or failed before", sw.name,
-             len(sw.scenes), len(todo), n_skip)
+    todo, n_skip = _pending(sw, cat, out)
     if not todo:
         _export(cat, out)
         return cat
@@ -342,11 +355,11 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
         logging.getLogger("distributed").setLevel(logging.WARNING)  # no scheduler chatter
     cluster = client = None
     try:
-        client, cluster = _start_client(scheduler, workers)
-        futures = _submit_scenes(client, sw, todo, out, str(out / "cache"))
+        cluster, client = _connect(scheduler, workers)
+        futures = _submit(client, sw, todo, out, str(out / "cache"))
         for i in todo:
             cat.upsert(hash=sw.scenes[i].hash(), status="running", started=time.time())
-        _collect(futures, cat, sw, n_skip, progress)
+        _collect(futures, sw, cat, progress, n_skip)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop quietly, the catalog stays resumable
         for name in ("distributed", "tornado", "asyncio"):
             logging.getLogger(name).setLevel(logging.CRITICAL)
@@ -364,9 +377,10 @@ def run_sweep(sweep: str | Path | Sweep, out: str | Path, *, scheduler: str | No
     return cat
 
 
-def _pending_scenes(sw: Sweep, cat: Catalog, out: Path) -> list[int]:
-    """Indices of the scenes to run (not done; failed ones only with retry_failed); marks
-    them and any scene new to the catalog "pending"."""
+def _pending(sw: Sweep, cat: Catalog, out: Path) -> tuple[list[int], int]:
+    """(indices of the scenes to run, how many are skipped): every scene not done (its row
+    'done' and its DONE file there), failed ones only with retry_failed; their rows are
+    (re)set to pending."""
     status = cat.status()
 
     def done(s: Scene) -> bool:
@@ -378,17 +392,20 @@ def _pending_scenes(sw: Sweep, cat: Catalog, out: Path) -> list[int]:
         if s.hash() not in status or i in todo:
             cat.upsert(hash=s.hash(), name=s.name, params=sw.params[i], status="pending",
                        error=None)
-    return todo
+    n_skip = len(sw.scenes) - len(todo)
+    log.info("sweep %s: %d scenes, %d to run, %d done or failed before", sw.name,
+             len(sw.scenes), len(todo), n_skip)
+    return todo, n_skip
 
 
-def _start_client(scheduler: str | None, workers: int | None):
-    """(client, cluster): a client of the running scheduler at `scheduler`, or of a new
-    local cluster of `workers` single-threaded processes (cluster None for a scheduler)."""
+def _connect(scheduler: str | None, workers: int | None):
+    """(cluster or None, client): the running scheduler named, else a LocalCluster of
+    `workers` single-threaded processes (default one per core)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         try:
-            return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+            return None, Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError) as exc:
             raise SchedulerError(f"--scheduler: {scheduler!r}: no Dask scheduler answered "
                                  f"within {SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}),"
@@ -398,16 +415,12 @@ def _start_client(scheduler: str | None, workers: int | None):
     with _worker_start_guard():
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
-    try:
-        return Client(cluster), cluster
-    except BaseException:
-        cluster.close()
-        raise
+    return cluster, Client(cluster)
 
 
-def _submit_scenes(client, sw: Sweep, todo: list[int], out: Path, cache_dir: str) -> dict:
-    """Submit the scenes to run: similarity references first, then the scenes derived from
-    them (which wait on their reference's future). Returns {future: scene index}."""
+def _submit(client, sw: Sweep, todo: list[int], out: Path, cache_dir: str) -> dict:
+    """Submit the scenes to run: {future: scene index}. With similarity groups, a derived
+    scene waits for its group's reference (the scene it is derived from)."""
     ref_of: dict[int, int] = {}
     if sw.similarity:
         for idx in sw.groups.values():
@@ -438,9 +451,9 @@ def _submit_scenes(client, sw: Sweep, todo: list[int], out: Path, cache_dir: str
     return futures
 
 
-def _collect(futures: dict, cat: Catalog, sw: Sweep, n_skip: int, progress: bool) -> None:
-    """Record each scene's row in the catalog as its future completes (a worker that died
-    twice records the scene "failed" with the error)."""
+def _collect(futures: dict, sw: Sweep, cat: Catalog, progress: bool, n_skip: int) -> None:
+    """Write each scene's row to the catalog as it finishes (a worker that died twice: a
+    failed row naming the error), with a progress bar if asked."""
     from dask.distributed import as_completed
 
     bar = None

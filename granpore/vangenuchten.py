@@ -38,7 +38,29 @@ class FitError(GranporeError, ValueError):
 
 
 def van_genuchten(pc, alpha: float, n: float, s_r: float = 0.0, s_max: float = 1.0):
-    """Saturation at capillary pressure pc [Pa] (S = S_max for pc <= 0)."""
+    """Van Genuchten saturation S(Pc) = S_r + (S_max - S_r) [1 + (alpha Pc)^n]^-(1 - 1/n).
+
+    Parameters
+    ----------
+    pc : array_like
+        Capillary pressure [Pa]; S = S_max for pc <= 0.
+    alpha : float
+        Inverse of a characteristic entry pressure [1/Pa], > 0.
+    n : float
+        Pore-size spread exponent [-], > 1 (m = 1 - 1/n, Mualem's restriction).
+    s_r, s_max : float
+        Residual and maximum saturation [-], 0 <= s_r < s_max <= 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Saturation [-], the shape of `pc`.
+
+    References
+    ----------
+    van Genuchten, M. Th. (1980). A closed-form equation for predicting the hydraulic
+    conductivity of unsaturated soils. Soil Sci. Soc. Am. J. 44, 892-898.
+    """
     _check_params(alpha, n, s_r, s_max)
     pc = np.asarray(pc, dtype=np.float64)
     x = np.where(pc > 0, alpha * np.clip(pc, 0, None), 0.0)
@@ -70,12 +92,15 @@ class VGFit:
 
     @property
     def m(self) -> float:
+        """Mualem's m = 1 - 1/n [-]."""
         return 1.0 - 1.0 / self.n
 
     def predict(self, pc):
+        """Saturation [-] of the fitted curve at capillary pressures pc [Pa]."""
         return van_genuchten(pc, self.alpha, self.n, self.s_r, self.s_max)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (non-finite standard errors as None)."""
         d = asdict(self)
         d["stderr"] = {k: (float(v) if np.isfinite(v) else None) for k, v in self.stderr.items()}
         return d
@@ -87,8 +112,45 @@ def fit_van_genuchten(curve_or_pc, saturation=None, *, s_r: float | None = None,
                       process: str | None = None) -> VGFit:
     """Fit alpha, n (and S_r, S_max with endpoints="fitted") to a Curve or to (pc, S) arrays.
 
-    With arrays and endpoints="simulated", S_r / S_max default to min(S) / max(S); explicit
-    s_r / s_max always win (and are then not fitted).
+    Bounded least squares in S (alpha fitted as log alpha), n in (1, 200]; see the module
+    doc for the samples and the end points of each process.
+
+    Parameters
+    ----------
+    curve_or_pc : Curve or array_like
+        A simulated `granpore.invasion.Curve`, or capillary pressures [Pa] (then
+        `saturation` is required).
+    saturation : array_like, optional
+        Saturations [-] of the `curve_or_pc` pressures.
+    s_r, s_max : float, optional
+        Fixed end points [-] (not fitted). Default with endpoints="simulated": the curve's
+        `s_r` / `s_max` (Sweijen et al. 2016, Sect. 3.4), or min(S) / max(S) for arrays.
+    endpoints : {"simulated", "fitted"}
+        "fitted": S_r and S_max free in 0 <= S_r < S_max <= 1 (as SWRC Fit, Seki 2007).
+    sampling : {"steps", "events"}
+        "steps": an event curve read at `pc_steps` geometric Pc levels (as the paper's
+        Pc-step points); "events": every event point, unweighted.
+    pc_steps : int
+        Number of levels for sampling="steps".
+    process : str, optional
+        Name stored in the fit (default the curve's process).
+
+    Returns
+    -------
+    VGFit
+        alpha [1/Pa], n [-], s_r, s_max [-], R^2 over the fitted points, one standard error
+        per fitted parameter (from the Jacobian at the optimum).
+
+    Raises
+    ------
+    FitError
+        Too few, flat or non-finite points, every event at one Pc, or no convergence.
+
+    References
+    ----------
+    van Genuchten (1980), Soil Sci. Soc. Am. J. 44, 892-898; Seki, K. (2007). SWRC fit - a
+    nonlinear fitting program with a water retention curve for soils having unimodal and
+    bimodal pore structure. Hydrol. Earth Syst. Sci. Discuss. 4, 407-437.
     """
     if endpoints not in ("simulated", "fitted"):
         raise ValueError(f"endpoints: {endpoints!r}, allowed 'simulated' or 'fitted'")
@@ -182,8 +244,11 @@ def _fit_free_ends(pc, s, s_r, s_max, process, sampling) -> VGFit:
                  sampling=sampling, endpoints="fitted")
 
 
-def _fit_data(pc, s, s_r, s_max):
-    """The points with Pc > 0, the free end points and the checks a fit needs first."""
+def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
+    """Bounded least squares of (log alpha, n, free end points) on the points with Pc > 0,
+    from four starts of n; the best optimum with its standard errors."""
+    from scipy.optimize import least_squares
+
     if not (np.all(np.isfinite(pc)) and np.all(np.isfinite(s))):
         raise FitError("pc, saturation: non-finite values")
     good = pc > 0
@@ -197,17 +262,54 @@ def _fit_data(pc, s, s_r, s_max):
         raise FitError(f"flat curve: S spans only [{lo_s:.6g}, {hi_s:.6g}]")
     if s_r is not None and s_max is not None and not s_max > s_r:
         raise FitError(f"end points s_r = {s_r:.6g}, s_max = {s_max:.6g}: need s_max > s_r")
-    return pc, s, free_ends
+    x0, lb, ub = _start(pc, s, s_r, s_max, free_ends)
+
+    def unpack(x):
+        a, n = np.exp(x[0]), x[1]
+        i = 2
+        sr = s_r
+        sm = s_max
+        if "s_r" in free_ends:
+            sr = x[i]
+            i += 1
+        if "s_max" in free_ends:
+            sm = x[i]
+        return a, n, sr, sm
+
+    def resid(x):
+        a, n, sr, sm = unpack(x)
+        se = (1.0 + (a * pc) ** n) ** (-(1.0 - 1.0 / n))
+        return sr + (sm - sr) * se - s
+
+    best = None
+    for n0 in (x0[1], 2.0, 10.0, 30.0):
+        xs = x0.copy()
+        xs[1] = n0
+        try:
+            r = least_squares(resid, xs, bounds=(lb, ub), method="trf", x_scale="jac",
+                              max_nfev=2000)
+        except (ValueError, FloatingPointError) as exc:   # pragma: no cover - scipy guard
+            raise FitError(f"least squares failed: {exc}") from exc
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None or not best.success or not np.all(np.isfinite(best.x)):
+        raise FitError(f"least squares did not converge ({getattr(best, 'message', '')})")
+    a, n, sr, sm = unpack(best.x)
+    r2, stderr = _quality(best, s, a, ["log_alpha", "n", *free_ends])
+    return VGFit(process=process, alpha=float(a), n=float(n), s_r=float(sr), s_max=float(sm),
+                 r2=float(r2), stderr=stderr, n_points=int(pc.size), sampling=sampling,
+                 endpoints=endpoints)
 
 
-def _fit_start(pc, s, s_r, s_max, free_ends):
-    """Start vector and bounds of (log alpha, n[, s_r][, s_max]); alpha starts from the Pc
-    at S_e ~ 1/2."""
+def _start(pc, s, s_r, s_max, free_ends):
+    """(x0, lower, upper) of (log alpha, n, free end points): alpha from the Pc at S_e ~ 1/2,
+    n = 4, free end points just outside the data (S_r <= min S, S_max >= max S)."""
     lo_s, hi_s = float(s.min()), float(s.max())
     if s_r is not None and s_max is not None:
         se_pts = (s - s_r) / (s_max - s_r)
     else:
         se_pts = (s - lo_s) / (hi_s - lo_s)
+    # start: alpha from Pc at S_e ~ 1/2 (geometric mean of the bracketing points)
     order = np.argsort(pc)
     mid = order[np.argmin(np.abs(se_pts[order] - 0.5))]
     x0 = [np.log(1.0 / pc[mid]), 4.0]
@@ -224,52 +326,15 @@ def _fit_start(pc, s, s_r, s_max, free_ends):
     return x0, lb, ub
 
 
-def _unpacker(s_r, s_max, free_ends):
-    """x -> (alpha [1/Pa], n, s_r, s_max), the fixed end points filled in."""
-    def unpack(x):
-        a, n = np.exp(x[0]), x[1]
-        i = 2
-        sr = s_r
-        sm = s_max
-        if "s_r" in free_ends:
-            sr = x[i]
-            i += 1
-        if "s_max" in free_ends:
-            sm = x[i]
-        return a, n, sr, sm
-    return unpack
-
-
-def _best_least_squares(resid, x0, lb, ub):
-    """The lowest-cost trust-region fit over four starting n (the VG surface has shallow
-    valleys in n)."""
-    from scipy.optimize import least_squares
-
-    best = None
-    for n0 in (x0[1], 2.0, 10.0, 30.0):
-        xs = x0.copy()
-        xs[1] = n0
-        try:
-            r = least_squares(resid, xs, bounds=(lb, ub), method="trf", x_scale="jac",
-                              max_nfev=2000)
-        except (ValueError, FloatingPointError) as exc:   # pragma: no cover - scipy guard
-            raise FitError(f"least squares failed: {exc}") from exc
-        if best is None or r.cost < best.cost:
-            best = r
-    if best is None or not best.success or not np.all(np.isfinite(best.x)):
-        raise FitError(f"least squares did not converge ({getattr(best, 'message', '')})")
-    return best
-
-
-def _stderr(best, s, free_ends, alpha):
-    """R^2 and the parameters' standard errors from the Jacobian at the optimum."""
+def _quality(best, s, a, names):
+    """(R^2, standard errors by name) of a least-squares optimum: s^2 (J^T J)^-1, inf where
+    singular; alpha's from log alpha's by the chain rule (`a` = alpha)."""
+    npar = len(names)
     res = best.fun
     ss_res = float(res @ res)
     ss_tot = float(((s - s.mean()) ** 2).sum())
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 0.0
-    npar = 2 + len(free_ends)
     dof = s.size - npar
-    names = ["log_alpha", "n", *free_ends]
     try:
         cov = np.linalg.inv(best.jac.T @ best.jac) * (ss_res / dof if dof > 0 else np.inf)
         var = np.diag(cov)
@@ -278,24 +343,5 @@ def _stderr(best, s, free_ends, alpha):
         err = np.full(npar, np.inf)
     err = np.where(np.isfinite(err), err, np.inf)
     stderr = {k: float(v) for k, v in zip(names, err)}
-    stderr["alpha"] = float(alpha * stderr.pop("log_alpha"))
+    stderr["alpha"] = float(a * stderr.pop("log_alpha"))
     return r2, stderr
-
-
-def _fit(pc, s, s_r, s_max, process, sampling, endpoints) -> VGFit:
-    """Least-squares Van Genuchten fit of S(Pc) on the points with Pc > 0."""
-    pc, s, free_ends = _fit_data(pc, s, s_r, s_max)
-    x0, lb, ub = _fit_start(pc, s, s_r, s_max, free_ends)
-    unpack = _unpacker(s_r, s_max, free_ends)
-
-    def resid(x):
-        a, n, sr, sm = unpack(x)
-        se = (1.0 + (a * pc) ** n) ** (-(1.0 - 1.0 / n))
-        return sr + (sm - sr) * se - s
-
-    best = _best_least_squares(resid, x0, lb, ub)
-    a, n, sr, sm = unpack(best.x)
-    r2, stderr = _stderr(best, s, free_ends, a)
-    return VGFit(process=process, alpha=float(a), n=float(n), s_r=float(sr), s_max=float(sm),
-                 r2=float(r2), stderr=stderr, n_points=int(pc.size), sampling=sampling,
-                 endpoints=endpoints)
