@@ -169,6 +169,150 @@ def _components(m: int, a: np.ndarray, b: np.ndarray, keep: np.ndarray) -> np.nd
     return connected_components(g, directed=False)[1]
 
 
+class _SweepsOracle:
+    """The state of one naive sweeps run: the network's arrays, the switches, the phases
+    (water, interface flags) and the rules of one sweep, unit by unit."""
+
+    def __init__(self, network: PoreNetwork, direction: str, preset, initial_water,
+                 initial_flags, switches):
+        from .sweeps import SweepSwitches
+
+        self.sw = sw = SweepSwitches.coerce(switches)
+        self.conv = get_convention(preset)
+        self.drain = direction == "drainage"
+        self.m = m = network.n_pores
+        self.top, self.bottom = network.pore_top, network.pore_bottom
+        if initial_water is None:
+            self.water = ~self.top if self.drain else self.bottom.copy()
+        else:
+            self.water = np.asarray(initial_water, dtype=bool).copy()
+        self.flags = np.zeros(m, dtype=bool)
+        if sw.persistent_flag and initial_flags is not None:
+            self.flags = np.asarray(initial_flags, dtype=bool).copy()
+        tp = network.throat_pores
+        self.a, self.b = tp[:, 0], tp[:, 1]
+        self.r_t = snap(network.throat_radius)
+        self.wall_t = (np.asarray(network.throat_spheres) < 0).any(axis=1)
+        wall_u = (np.asarray(network.pore_spheres) < 0).any(axis=1)
+        self.closed = ~(network.throat_radius > 0)
+        self.link = ~self.closed | sw.closed_throats_wet
+        self.rp = None if network.pore_radius is None else snap(network.pore_radius)
+        self.r_msp = (None if network.throat_radius_msp is None
+                      else snap(network.throat_radius_msp))
+        # neighbour lists in throat order (the order of the loops does not matter except
+        # for the in-place drainage, which visits *units* in index order)
+        self.nbrs: list[list[tuple[int, int]]] = [[] for _ in range(m)]
+        for t in range(tp.shape[0]):
+            self.nbrs[self.a[t]].append((int(self.b[t]), t))
+            self.nbrs[self.b[t]].append((int(self.a[t]), t))
+        self.cr, self.ca = _cosines(self.conv)
+        self.counted = (~self.top & ~self.bottom & ~wall_u) if sw.walls_outside_saturation \
+            else network.pore_internal
+        self.vol = network.pore_volume
+        self.pore_pc = np.full(m, np.nan)
+
+    def drain_ok(self, t, j, p):            # air enters unit j through throat t at Pc/gamma p
+        conv = self.conv
+        if self.closed[t] or (self.sw.wall_faces_wet and self.wall_t[t]):
+            return False
+        if conv.drainage_radius == "inscribed":
+            ok = self.r_t[t] > 0 and conv.drainage_factor * self.cr / self.r_t[t] <= p
+        else:
+            ok = self.r_msp[t] > 0 and conv.drainage_factor / self.r_msp[t] <= p
+        if conv.drainage_body:
+            ok = ok and self.rp[j] > 0 and conv.drainage_factor * self.cr / self.rp[j] <= p
+        return ok
+
+    def throat_ok(self, t, j, p):           # imbibition throat (flag) test into unit j
+        if self.closed[t]:
+            return self.sw.closed_throats_wet
+        if self.sw.wall_faces_wet and self.wall_t[t]:
+            return True
+        if self.conv.imbibition_body == "pore" and self.rp[j] > 0:
+            return True
+        return self.conv.imbibition_factor * self.ca / self.r_t[t] >= p
+
+    def body_ok(self, j, p):
+        return self.rp[j] <= 0 or self.conv.imbibition_factor * self.ca / self.rp[j] >= p
+
+    def connected(self, phase_water: bool, reservoir):
+        ph = self.water if phase_water else ~self.water
+        lab = _components(self.m, self.a, self.b, self.link & ph[self.a] & ph[self.b])
+        good = set(lab[ph & reservoir].tolist())
+        return np.array([bool(ph[u]) and lab[u] in good for u in range(self.m)])
+
+    def drainage_sweep(self, p, level, elig, ac) -> bool:
+        """One drainage sweep at Pc/gamma p; True if a unit drained."""
+        sw, water, bottom = self.sw, self.water, self.bottom
+        now: set[int] = set()
+        changed = False
+        for u in range(self.m):
+            if water[u] or not (sw.unconnected_air_sources or ac[u]
+                                or (sw.in_place_drainage and u in now)):
+                continue
+            for j, t in self.nbrs[u]:
+                if water[j] and not bottom[j] and elig[j] and self.drain_ok(t, j, p):
+                    if sw.in_place_drainage:
+                        water[j] = False
+                        self.pore_pc[j] = level
+                        changed = True
+                    now.add(j)
+        if not sw.in_place_drainage:
+            for j in now:
+                water[j] = False
+                self.pore_pc[j] = level
+                changed = True
+        return changed
+
+    def imbibition_sweep(self, p, level, elig, wc) -> bool:
+        """One imbibition sweep at Pc/gamma p (flag, then fill); True if anything changed."""
+        sw, water, flags = self.sw, self.water, self.flags
+        new = set()
+        for u in range(self.m):
+            if not (water[u] and wc[u]):
+                continue
+            for j, t in self.nbrs[u]:
+                if (not water[j] and not self.top[j] and elig[j] and self.throat_ok(t, j, p)
+                        and not flags[j]):
+                    flags[j] = True
+                    new.add(j)
+        changed = False
+        if sw.persistent_flag:
+            changed = bool(new)
+            cand = [j for j in range(self.m) if flags[j]]
+        else:
+            cand = sorted(new)
+        for j in cand:
+            if self.body_ok(j, p):
+                flags[j] = False
+                water[j] = True
+                self.pore_pc[j] = level
+                changed = True
+        if not sw.persistent_flag:
+            flags[:] = False
+        return changed
+
+    def level(self, level, gamma) -> float:
+        """Sweep at one Pc level until nothing changes (or the cap); the saturation after."""
+        p = level / gamma
+        nsweep = 0
+        at_start = None
+        while True:
+            nsweep += 1
+            wc, ac = self.connected(True, self.bottom), self.connected(False, self.top)
+            if at_start is None:
+                at_start = (wc if self.drain else ac).copy()
+            elig = (wc if self.drain else ac) if self.sw.per_sweep_connectivity else at_start
+            if self.drain:
+                changed = self.drainage_sweep(p, level, elig, ac)
+            else:
+                changed = self.imbibition_sweep(p, level, elig, wc)
+            if not changed or (self.sw.sweep_cap and nsweep >= self.sw.max_sweeps):
+                break
+        c = self.counted
+        return self.vol[c & self.water].sum() / self.vol[c].sum()
+
+
 def naive_sweeps(network: PoreNetwork, direction: str, levels, *, preset="paper",
                  gamma: float = 0.072, initial_water: np.ndarray | None = None,
                  initial_flags: np.ndarray | None = None, switches=None) -> dict:
@@ -177,140 +321,14 @@ def naive_sweeps(network: PoreNetwork, direction: str, levels, *, preset="paper"
     throat list, thresholds from the radii unit by unit. Slow; for tests.
 
     Returns pc (levels in process order), saturation, water, flags, pore_pc."""
-    from .sweeps import SweepSwitches
-
-    sw = SweepSwitches.coerce(switches)
-    conv = get_convention(preset)
-    drain = direction == "drainage"
-    m = network.n_pores
-    top, bottom = network.pore_top, network.pore_bottom
-    if initial_water is None:
-        water = ~top if drain else bottom.copy()
-    else:
-        water = np.asarray(initial_water, dtype=bool).copy()
-    flags = np.zeros(m, dtype=bool)
-    if sw.persistent_flag and initial_flags is not None:
-        flags = np.asarray(initial_flags, dtype=bool).copy()
-    tp = network.throat_pores
-    a, b = tp[:, 0], tp[:, 1]
-    r_t = snap(network.throat_radius)
-    wall_t = (np.asarray(network.throat_spheres) < 0).any(axis=1)
-    wall_u = (np.asarray(network.pore_spheres) < 0).any(axis=1)
-    closed = ~(network.throat_radius > 0)
-    link = ~closed | sw.closed_throats_wet
-    rp = None if network.pore_radius is None else snap(network.pore_radius)
-    r_msp = None if network.throat_radius_msp is None else snap(network.throat_radius_msp)
-    # neighbour lists in throat order (the order of the loops below does not matter except
-    # for the in-place drainage, which visits *units* in index order)
-    nbrs: list[list[tuple[int, int]]] = [[] for _ in range(m)]
-    for t in range(tp.shape[0]):
-        nbrs[a[t]].append((int(b[t]), t))
-        nbrs[b[t]].append((int(a[t]), t))
-
-    cr, ca = _cosines(conv)
-
-    def drain_ok(t, j, p):                  # air enters unit j through throat t at Pc/gamma p
-        if closed[t] or (sw.wall_faces_wet and wall_t[t]):
-            return False
-        if conv.drainage_radius == "inscribed":
-            ok = r_t[t] > 0 and conv.drainage_factor * cr / r_t[t] <= p
-        else:
-            ok = r_msp[t] > 0 and conv.drainage_factor / r_msp[t] <= p
-        if conv.drainage_body:
-            ok = ok and rp[j] > 0 and conv.drainage_factor * cr / rp[j] <= p
-        return ok
-
-    def throat_ok(t, j, p):                 # imbibition throat (flag) test into unit j
-        if closed[t]:
-            return sw.closed_throats_wet
-        if sw.wall_faces_wet and wall_t[t]:
-            return True
-        if conv.imbibition_body == "pore" and rp[j] > 0:
-            return True
-        return conv.imbibition_factor * ca / r_t[t] >= p
-
-    def body_ok(j, p):
-        return rp[j] <= 0 or conv.imbibition_factor * ca / rp[j] >= p
-
-    def connected(phase_water: bool, reservoir):
-        ph = water if phase_water else ~water
-        lab = _components(m, a, b, link & ph[a] & ph[b])
-        good = set(lab[ph & reservoir].tolist())
-        return np.array([bool(ph[u]) and lab[u] in good for u in range(m)])
-
-    counted = (~top & ~bottom & ~wall_u) if sw.walls_outside_saturation \
-        else network.pore_internal
-    vol = network.pore_volume
-    vint = vol[counted].sum()
+    run = _SweepsOracle(network, direction, preset, initial_water, initial_flags, switches)
     lv = np.unique(np.asarray(levels, dtype=float))
-    lv = lv if drain else lv[::-1]
-    pore_pc = np.full(m, np.nan)
-    ss = []
-    for level in lv:
-        p = level / gamma
-        nsweep = 0
-        at_start = None
-        while True:
-            nsweep += 1
-            wc, ac = connected(True, bottom), connected(False, top)
-            if at_start is None:
-                at_start = (wc if drain else ac).copy()
-            elig = (wc if drain else ac) if sw.per_sweep_connectivity else at_start
-            changed = False
-            if drain:
-                now = set()
-                if sw.in_place_drainage:
-                    for u in range(m):
-                        if water[u] or not (sw.unconnected_air_sources or ac[u] or u in now):
-                            continue
-                        for j, t in nbrs[u]:
-                            if water[j] and not bottom[j] and elig[j] and drain_ok(t, j, p):
-                                water[j] = False
-                                now.add(j)
-                                pore_pc[j] = level
-                                changed = True
-                else:
-                    for u in range(m):
-                        if water[u] or not (sw.unconnected_air_sources or ac[u]):
-                            continue
-                        for j, t in nbrs[u]:
-                            if water[j] and not bottom[j] and elig[j] and drain_ok(t, j, p):
-                                now.add(j)
-                    for j in now:
-                        water[j] = False
-                        pore_pc[j] = level
-                        changed = True
-            else:
-                new = set()
-                for u in range(m):
-                    if not (water[u] and wc[u]):
-                        continue
-                    for j, t in nbrs[u]:
-                        if (not water[j] and not top[j] and elig[j] and throat_ok(t, j, p)
-                                and not flags[j]):
-                            flags[j] = True
-                            new.add(j)
-                if sw.persistent_flag:
-                    changed = bool(new)
-                    cand = [j for j in range(m) if flags[j]]
-                else:
-                    cand = sorted(new)
-                for j in cand:
-                    if body_ok(j, p):
-                        flags[j] = False
-                        water[j] = True
-                        pore_pc[j] = level
-                        changed = True
-                if not sw.persistent_flag:
-                    flags[:] = False
-            if not changed or (sw.sweep_cap and nsweep >= sw.max_sweeps):
-                break
-        ss.append(vol[counted & water].sum() / vint)
-    return {"pc": lv, "saturation": np.array(ss), "water": water, "flags": flags,
-            "pore_pc": pore_pc}
+    lv = lv if run.drain else lv[::-1]
+    ss = [run.level(level, gamma) for level in lv]
+    return {"pc": lv, "saturation": np.array(ss), "water": run.water, "flags": run.flags,
+            "pore_pc": run.pore_pc}
 
 
-# --------------------------------------------------------------------------- Yade's step loop
 def reachable(n_units: int, sources: np.ndarray, edge_src: np.ndarray, edge_dst: np.ndarray,
               edge_mask: np.ndarray) -> np.ndarray:
     """Units reachable from `sources` along directed edges (scipy breadth-first search).
