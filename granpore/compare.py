@@ -5,12 +5,14 @@ measured points and their fits, for `run_scene(..., compare=...)`).
 Simulated curves against each other (realisations, box sizes, protocols): `pc_grid` (common
 Pc levels), `mean_curve` (mean and spread of several curves at those levels) and
 `curve_distance` (the largest saturation gap between two curves), `event_difference` (two
-curves of one network, event by event).
+curves of one network, event by event), and the exact step-function view `StepCurve` with
+`max_step_difference` (the sup over Pc of the gap between two ensembles' mean curves).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -312,3 +314,48 @@ def event_difference(a, b) -> dict[str, Any]:
         out["max_rel_dPc"] = float(np.max(np.abs(a.pc / b.pc - 1.0)))
         out["max_dS"] = float(np.max(np.abs(a.saturation - b.saturation)))
     return out
+
+
+# ----------------------------------------------------------------------------- step functions
+@dataclass
+class StepCurve:
+    """A Pc-S curve as a step function: S(Pc) [-] after every point reached at Pc [Pa] (as
+    `Curve.sampled` reads it); `s0` the saturation before the first point, `direction`
+    "drainage" (Pc rising) or "imbibition" (Pc falling)."""
+
+    pc: np.ndarray
+    s: np.ndarray
+    s0: float
+    direction: str
+
+    @classmethod
+    def of(cls, curve) -> StepCurve:
+        """The step function of a `granpore.invasion.Curve`."""
+        return cls(np.asarray(curve.pc, float).copy(), np.asarray(curve.saturation, float).copy(),
+                   float(curve.s_initial), curve.direction)
+
+    def __call__(self, levels: np.ndarray) -> np.ndarray:
+        """S [-] at the Pc levels [Pa]."""
+        lv = np.asarray(levels, float)
+        if self.direction == "drainage":
+            idx = np.searchsorted(self.pc, lv, side="right")
+        else:
+            idx = np.searchsorted(-self.pc, -lv, side="right")
+        return np.concatenate([[self.s0], self.s])[idx]
+
+
+def step_breakpoints(curves: list[StepCurve]) -> np.ndarray:
+    """Every Pc where one of the curves changes, plus a level before all of them."""
+    d = curves[0].direction
+    pts = np.unique(np.concatenate([c.pc for c in curves]))
+    before = -np.inf if d == "drainage" else np.inf
+    return np.concatenate([[before], pts])
+
+
+def max_step_difference(a: list[StepCurve], b: list[StepCurve]) -> float:
+    """max over Pc of |mean of curves a - mean of curves b| [-], exact for step functions
+    (evaluated at the union of their breakpoints)."""
+    lv = step_breakpoints(a + b)
+    sa = np.mean([c(lv) for c in a], axis=0)
+    sb = np.mean([c(lv) for c in b], axis=0)
+    return float(np.max(np.abs(sa - sb)))

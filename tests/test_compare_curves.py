@@ -8,7 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpore.compare import curve_distance, event_difference, mean_curve, pc_grid
+from granpore.compare import (
+    StepCurve,
+    curve_distance,
+    event_difference,
+    max_step_difference,
+    mean_curve,
+    pc_grid,
+)
 from granpore.invasion import drainage, imbibition
 from granpore.invasion.testing import network_from_lists
 
@@ -72,3 +79,22 @@ def test_event_difference_by_hand(chain):
     assert d["same_events"] and not d["same_final_phase"]
     assert d["max_dS"] == pytest.approx(1.0)
     assert d["max_rel_dPc"] == pytest.approx(pc(2) / pc(7) - 1)
+
+
+def test_step_curve_reads_a_step_function():
+    """Drainage: S after every point with Pc <= level; imbibition: Pc >= level."""
+    d = StepCurve(np.array([1.0, 2.0, 3.0]), np.array([0.8, 0.5, 0.2]), 1.0, "drainage")
+    np.testing.assert_array_equal(d(np.array([0.5, 1.0, 1.5, 3.0, 4.0])),
+                                  [1.0, 0.8, 0.8, 0.2, 0.2])
+    i = StepCurve(np.array([3.0, 2.0]), np.array([0.4, 0.9]), 0.0, "imbibition")
+    np.testing.assert_array_equal(i(np.array([4.0, 3.0, 2.5, 2.0, 1.0])),
+                                  [0.0, 0.4, 0.4, 0.9, 0.9])
+
+
+def test_max_step_difference_is_the_sup_of_two_step_functions():
+    # a: 1 | 0.5 from Pc 1 | 0 from 3;  b: 1 | 0.3 from 2.  |a - b|: 0, 0.5, 0.2, 0.3
+    a = StepCurve(np.array([1.0, 3.0]), np.array([0.5, 0.0]), 1.0, "drainage")
+    b = StepCurve(np.array([2.0]), np.array([0.3]), 1.0, "drainage")
+    assert max_step_difference([a], [b]) == pytest.approx(0.5)
+    # against the mean of two curves: mean(a, b) = 1, 0.75, 0.4, 0.15 -> |b - mean| max 0.25
+    assert max_step_difference([b], [a, b]) == pytest.approx(0.25)

@@ -83,6 +83,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np  # noqa: E402
 
+from granpore.compare import StepCurve, max_step_difference  # noqa: E402
 from granpore.outputs import atomic_path, write_json, write_text  # noqa: E402
 from granpore.scene import Scene, load_scene  # noqa: E402
 
@@ -149,46 +150,6 @@ def knobs(quick: bool) -> list[Knob]:
              "dem"),
         Knob("restitution", "material.restitution", [0.9, 0.7, 0.5, 0.3, 0.1], 0.3, "dem"),
     ]
-
-
-# ------------------------------------------------------------------------ step functions
-@dataclass
-class StepCurve:
-    """A Pc-S curve as a step function: S(Pc) after every point reached at Pc (Curve.sampled)."""
-
-    pc: np.ndarray
-    s: np.ndarray
-    s0: float
-    direction: str
-
-    @classmethod
-    def of(cls, curve) -> StepCurve:
-        return cls(np.asarray(curve.pc, float).copy(), np.asarray(curve.saturation, float).copy(),
-                   float(curve.s_initial), curve.direction)
-
-    def __call__(self, levels: np.ndarray) -> np.ndarray:
-        lv = np.asarray(levels, float)
-        if self.direction == "drainage":
-            idx = np.searchsorted(self.pc, lv, side="right")
-        else:
-            idx = np.searchsorted(-self.pc, -lv, side="right")
-        return np.concatenate([[self.s0], self.s])[idx]
-
-
-def breakpoints(curves: list[StepCurve]) -> np.ndarray:
-    """Every Pc where one of the curves changes, plus a level before all of them."""
-    d = curves[0].direction
-    pts = np.unique(np.concatenate([c.pc for c in curves]))
-    before = -np.inf if d == "drainage" else np.inf
-    return np.concatenate([[before], pts])
-
-
-def max_abs_diff(a: list[StepCurve], b: list[StepCurve]) -> float:
-    """max over Pc of |mean of curves a - mean of curves b| (exact for step functions)."""
-    lv = breakpoints(a + b)
-    sa = np.mean([c(lv) for c in a], axis=0)
-    sb = np.mean([c(lv) for c in b], axis=0)
-    return float(np.max(np.abs(sa - sb)))
 
 
 # ------------------------------------------------------------------------ one run
@@ -335,7 +296,7 @@ class RunStore:
 # ------------------------------------------------------------------------ statistics
 def _errors(rec_curves: list[StepCurve], rec_fit: dict, ref_curves: list[StepCurve],
             ref_fit: dict) -> dict[str, float]:
-    return {"dS": max_abs_diff(rec_curves, ref_curves),
+    return {"dS": max_step_difference(rec_curves, ref_curves),
             "alpha": abs(rec_fit["alpha"] / ref_fit["alpha"] - 1.0),
             "n": abs(rec_fit["n"] / ref_fit["n"] - 1.0),
             "dSr": abs(rec_fit["s_r"] - ref_fit["s_r"]),

@@ -178,6 +178,7 @@ def test_readme_snippet_sweep_file_loads(tmp_path):
 
 
 # ----------------------------------------------------------------------------- end to end
+@pytest.mark.workflow
 def test_agm_sweep_quick_end_to_end(tmp_path):
     runs, out = tmp_path / "runs", tmp_path / "res"
     assert agm.main(["--quick", "--runs", str(runs), "--out", str(out)]) == 0
@@ -229,6 +230,7 @@ def test_agm_sweep_quick_end_to_end(tmp_path):
     pd.testing.assert_frame_equal(before, pd.read_csv(out / "scenes.csv"))
 
 
+@pytest.mark.workflow
 def test_similarity_check_quick(tmp_path):
     out = tmp_path / "sim"
     assert simc.main(["--quick", "--out", str(out), "--cache", str(tmp_path / "cache")]) == 0

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from granpore import GranporeError
+from granpore.compare import StepCurve
 
 ROOT = Path(__file__).resolve().parents[2]
 GAMMA = 0.072
@@ -39,28 +40,9 @@ stab = _load("stability")
 
 
 # ============================================================ error_vs_runtime: statistics
-def test_step_curve_reads_a_step_function():
-    """Drainage: S after every point with Pc <= level; imbibition: Pc >= level."""
-    d = evr.StepCurve(np.array([1.0, 2.0, 3.0]), np.array([0.8, 0.5, 0.2]), 1.0, "drainage")
-    np.testing.assert_array_equal(d(np.array([0.5, 1.0, 1.5, 3.0, 4.0])),
-                                  [1.0, 0.8, 0.8, 0.2, 0.2])
-    i = evr.StepCurve(np.array([3.0, 2.0]), np.array([0.4, 0.9]), 0.0, "imbibition")
-    np.testing.assert_array_equal(i(np.array([4.0, 3.0, 2.5, 2.0, 1.0])),
-                                  [0.0, 0.4, 0.4, 0.9, 0.9])
-
-
-def test_max_abs_diff_is_the_sup_of_two_step_functions():
-    # a: 1 | 0.5 from Pc 1 | 0 from 3;  b: 1 | 0.3 from 2.  |a - b|: 0, 0.5, 0.2, 0.3
-    a = evr.StepCurve(np.array([1.0, 3.0]), np.array([0.5, 0.0]), 1.0, "drainage")
-    b = evr.StepCurve(np.array([2.0]), np.array([0.3]), 1.0, "drainage")
-    assert evr.max_abs_diff([a], [b]) == pytest.approx(0.5)
-    # against the mean of two curves: mean(a, b) = 1, 0.75, 0.4, 0.15 -> |b - mean| max 0.25
-    assert evr.max_abs_diff([b], [a, b]) == pytest.approx(0.25)
-
-
 def _rec(level: float, alpha: float = 1e-3, n: float = 5.0):
     """A synthetic run: drainage from S = 1 to `level` at Pc = 100 Pa."""
-    c = evr.StepCurve(np.array([100.0]), np.array([level]), 1.0, "drainage")
+    c = StepCurve(np.array([100.0]), np.array([level]), 1.0, "drainage")
     return {"status": "ok", "curves": {"p": c},
             "fits": {"p": {"alpha": alpha, "n": n, "s_r": level, "s_max": 1.0}}}
 
@@ -155,6 +137,7 @@ def evr_quick(tmp_path_factory):
     return res, out / "res"
 
 
+@pytest.mark.workflow
 def test_error_vs_runtime_quick_outputs(evr_quick):
     import pandas as pd
 
@@ -175,6 +158,7 @@ def test_error_vs_runtime_quick_outputs(evr_quick):
     assert all(base["cost"][f"cpu_{s}"] > 0 for s in ("packing", "network", "invasion", "fit"))
 
 
+@pytest.mark.workflow
 def test_error_vs_runtime_quick_converges_with_pc_steps(evr_quick):
     """Finer Pc grids converge to the exact event curve / to the densely sampled fit."""
     res, _ = evr_quick
@@ -203,6 +187,7 @@ def stab_quick(tmp_path_factory):
     return {r["case"]: r for r in rows}, out
 
 
+@pytest.mark.workflow
 def test_stability_quick_all_converged_or_clear_errors(stab_quick):
     rows, out = stab_quick
     assert (out / "stability.md").stat().st_size > 0
@@ -232,6 +217,7 @@ def test_stability_quick_all_converged_or_clear_errors(stab_quick):
     assert set(rows["FCC lattice, spacing 1.0"]["fits"]) == set(stab.ALL_PROCESSES)
 
 
+@pytest.mark.workflow
 def test_stability_quick_extreme_overlap_case(stab_quick):
     """Radii x1.6 (true void 0.001): the volume model refuses, naming the cause."""
     rows, _ = stab_quick

@@ -156,6 +156,7 @@ def quick_runs(tmp_path_factory):
     return base
 
 
+@pytest.mark.workflow
 def test_hostun_quick_outputs(quick_runs):
     out = quick_runs / "hostun"
     for f in ("table1.csv", "table1.md", "table1_steps.csv", "fits.csv", "packings.csv",
@@ -188,6 +189,7 @@ def test_hostun_quick_outputs(quick_runs):
     assert "Lins & Schanz" in (out / "report.md").read_text()
 
 
+@pytest.mark.workflow
 def test_rev_quick_outputs(quick_runs):
     out = quick_runs / "rev"
     for f in ("rev_table.csv", "rev_table.md", "rev_fits.csv", "rev_packings.csv",

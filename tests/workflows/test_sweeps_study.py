@@ -29,6 +29,7 @@ def quick_run(tmp_path_factory):
     return base / "out"
 
 
+@pytest.mark.workflow
 def test_quick_outputs(quick_run):
     for name in ("rows.csv", "switch_table.md", "switch_table.csv", "levels_table.csv",
                  "table1_sweeps.csv", "agm_phi.csv", "gap_closed.csv", "sweeps_levels.png",
