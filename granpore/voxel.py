@@ -182,8 +182,8 @@ def voxelize(packing: Packing, resolution: float, *, diameter: float | None = No
 
 
 @njit(cache=True)
-def _paint_tetrahedra(mask, x0, h, verts):
-    nx, ny, nz = mask.shape
+def _paint_tetrahedra(label, x0, h, verts):
+    nx, ny, nz = label.shape
     eps = 1e-12
     for t in range(verts.shape[0]):
         a = verts[t, 0]
@@ -212,11 +212,13 @@ def _paint_tetrahedra(mask, x0, h, verts):
                     b1 = inv[0, 0] * px + inv[0, 1] * py + inv[0, 2] * pz
                     b2 = inv[1, 0] * px + inv[1, 1] * py + inv[1, 2] * pz
                     b3 = inv[2, 0] * px + inv[2, 1] * py + inv[2, 2] * pz
-                    if b1 >= -eps and b2 >= -eps and b3 >= -eps and b1 + b2 + b3 <= 1 + eps:
-                        mask[i, j, k] = True
+                    if (b1 >= -eps and b2 >= -eps and b3 >= -eps and b1 + b2 + b3 <= 1 + eps
+                            and label[i, j, k] < 0):
+                        label[i, j, k] = t
 
 
-def network_region(image: VoxelImage, network, packing: Packing) -> np.ndarray:
+def network_region(image: VoxelImage, network, packing: Packing, labels: bool = False
+                   ) -> np.ndarray:
     """Voxels inside the internal units of a walled granpore network (bool image).
 
     Parameters
@@ -228,12 +230,16 @@ def network_region(image: VoxelImage, network, packing: Packing) -> np.ndarray:
         tetrahedra of sphere centres (``pore_spheres`` all >= 0).
     packing : Packing
         The packing the network was built on.
+    labels : bool
+        Return the unit of each voxel instead of the mask.
 
     Returns
     -------
-    ndarray of bool
+    ndarray of bool, or of int64 with `labels`
         True for voxels whose centre lies in an internal unit: the void granpore's saturation
-        counts (the wall units next to the reservoir and lateral walls are left out).
+        counts (the wall units next to the reservoir and lateral walls are left out). With
+        `labels`: the index of that unit in the network (-1: none; a voxel centre on a face
+        shared by two units goes to the first).
     """
     internal = np.asarray(network.pore_internal, bool)
     ids = np.asarray(network.pore_spheres)[internal]
@@ -244,11 +250,14 @@ def network_region(image: VoxelImage, network, packing: Packing) -> np.ndarray:
         raise VoxelError(f"network: sphere id {int(ids.max())} for a packing of {packing.n} "
                          "spheres; allowed: the network of this packing")
     verts = np.ascontiguousarray(packing.positions[ids], dtype=np.float64)
-    mask = np.zeros(image.shape, dtype=np.bool_)
-    _paint_tetrahedra(mask, np.ascontiguousarray(image.origin), image.voxel_size, verts)
-    mask[[0, -1], :, :] = False
-    mask[:, [0, -1], :] = False
-    return mask
+    lab = np.full(image.shape, -1, dtype=np.int32)
+    _paint_tetrahedra(lab, np.ascontiguousarray(image.origin), image.voxel_size, verts)
+    lab[[0, -1], :, :] = -1
+    lab[:, [0, -1], :] = -1
+    if not labels:
+        return lab >= 0
+    units = np.flatnonzero(internal)
+    return np.where(lab >= 0, units[np.maximum(lab, 0)], -1)
 
 
 # ----------------------------------------------------------------------- curves
@@ -336,6 +345,12 @@ def _porespy():
     porespy.settings.tqdm["disable"] = True
     porespy.settings.ncores = 1
     return porespy
+
+
+def distance_transform(image: VoxelImage) -> np.ndarray:
+    """Distance of each void voxel centre to the nearest solid voxel centre [m]; the z faces
+    open (the reservoirs), the lateral walls solid. Needs the `edt` package (PoreSpy's)."""
+    return _dt(image) * image.voxel_size
 
 
 def _dt(image: VoxelImage) -> np.ndarray:
@@ -563,4 +578,4 @@ def entry_pc(pc, saturation, s_initial: float = 1.0, tol: float = 1e-9) -> float
     return float(np.asarray(pc, float)[idx[0]]) if idx.size else float("nan")
 
 
-__all__ += ["VoxelError", "entry_pc", "pc_levels"]
+__all__ += ["VoxelError", "distance_transform", "entry_pc", "pc_levels"]

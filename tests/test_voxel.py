@@ -49,6 +49,14 @@ def test_voxel_porosity_and_region_void_match_exact_volumes(rsa):
     tet = np.abs(np.einsum("ij,ij->i", X[:, 1] - X[:, 0],
                            np.cross(X[:, 2] - X[:, 0], X[:, 3] - X[:, 0]))) / 6.0
     assert float(region.sum()) * img.voxel_size ** 3 == pytest.approx(tet.sum(), rel=0.01)
+    # per unit: each voxel in one unit, each unit's voxels carry its own void
+    lab = network_region(img, net, p, labels=True)
+    np.testing.assert_array_equal(lab >= 0, region)
+    assert set(np.unique(lab[region])) <= set(np.flatnonzero(net.pore_internal))
+    per = np.bincount(lab[img.void & region], minlength=net.n_pores) * img.voxel_size ** 3
+    big = net.pore_internal & (net.pore_volume > 300 * img.voxel_size ** 3)
+    rel = np.abs(per[big] / net.pore_volume[big] - 1.0)
+    assert big.sum() > 100 and np.median(rel) < 0.03
 
 
 def test_bad_input_names_the_field(rsa):

@@ -103,6 +103,29 @@ def voxel_run(pk, net, res: float, runs, log=print) -> dict:
     return row
 
 
+def ball_vs_inscribed(pk, net, res: float = 20.0) -> dict:
+    """The imbibition radius of each internal unit (r_i, the sphere tangent to its four
+    spheres) against the largest ball centred in its voxels (the image's 2 gamma / r)."""
+    from scipy.ndimage import maximum
+
+    from granpore.voxel import distance_transform, network_region, voxelize
+
+    img = voxelize(pk, res)
+    lab = network_region(img, net, pk, labels=True)
+    dt = distance_transform(img)
+    units = np.flatnonzero(net.pore_internal)
+    sel = img.void & (lab >= 0)
+    ball = np.zeros(net.n_pores)
+    ball[units] = maximum(dt[sel], lab[sel], index=units)
+    ratio = ball[units] / net.pore_radius[units]
+    vol = net.pore_volume[units]
+    big = vol > 200 * img.voxel_size ** 3            # units resolved by >= 200 voxels
+    return {"resolution": res, "n_units": int(big.sum()),
+            "median_ball_over_r_i": float(np.median(ratio[big])),
+            "void_share_ball_below_0.9_r_i": float(vol[big & (ratio < 0.9)].sum() / vol.sum()),
+            "void_share_ball_above_1.1_r_i": float(vol[big & (ratio > 1.1)].sum() / vol.sum())}
+
+
 def plot(curves, path) -> None:
     import matplotlib.pyplot as plt
 
@@ -165,6 +188,9 @@ def main(argv=None) -> int:
         lab = f"{row['resolution']:g}"
         curves += [(lab, "primary_drainage", z["dr_pc"], z["dr_s"]),
                    (lab, "main_imbibition", z["im_pc"], z["im_s"])]
+    diag = ball_vs_inscribed(pk, net, 8.0 if a.quick else 20.0)
+    write_json(out / "ball_vs_inscribed.json", diag)
+    print("largest voxel ball in each unit vs its r_i:", diag)
     df = pd.DataFrame(rows)
     cols = ["method", "s_max", "s_r", "entry_pc_pa", "pc50_drainage_pa", "pc50_imbibition_pa",
             "pc_mid_imbibition_pa", "s_max_box", "s_r_box", "n_units_or_voxels", "wall_s",
