@@ -129,7 +129,7 @@ def ball_vs_inscribed(pk, net, res: float = 20.0) -> dict:
 def plot(curves, path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    fig, ax = plt.subplots(figsize=(6.4, 5.6))
     cmap = plt.get_cmap("viridis")
     vox = sorted({c[0] for c in curves if c[0] != "granpore"}, key=lambda s: float(s))
     for label, proc, pc, s in curves:
@@ -146,11 +146,11 @@ def plot(curves, path) -> None:
     ax.set_xlabel("water saturation S (internal units' void)")
     ax.set_ylabel("Pc [Pa]")
     ax.set_xlim(0, 1)
-    ax.set_ylim(300, 2e4)
-    ax.legend(fontsize=6.5, ncol=2)
+    ax.set_ylim(500, 2.5e4)
+    ax.legend(fontsize=6.5, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.13))
     ax.set_title("Walled Hostun packing, 1000 spheres: network vs pore morphology", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
