@@ -15,7 +15,7 @@ Boundaries, as granpore's walled networks define them (``granpore.network.walls`
 * The z faces are the reservoirs, open (the distance transform sees no solid beyond them, as
   a reservoir holds no grains): drainage takes air in at the top face and lets water out at the
   bottom face; imbibition takes water in at the bottom face and lets air out at the top face.
-  Defending phase not linked to its outlet face is trapped (6-connected voxels).
+  Defending phase not linked to its outlet face is trapped (6-connected voxels; `conn`).
 
 Saturation: the water fraction of the void voxels of a *region*. `network_region` gives the
 region that granpore's curves use on a walled network: the voxels inside its internal units
@@ -394,6 +394,12 @@ def _faces(image: VoxelImage):
     return bottom, top
 
 
+def _check_conn(conn) -> str:
+    if conn not in ("min", "max"):
+        raise VoxelError(f"conn: {conn!r}, allowed 'min' (6 neighbours) or 'max' (26)")
+    return conn
+
+
 def _check_gamma(gamma) -> float:
     g = float(gamma)
     if not (np.isfinite(g) and g > 0):
@@ -401,8 +407,8 @@ def _check_gamma(gamma) -> float:
     return g
 
 
-def voxel_drainage(image: VoxelImage, gamma: float = GAMMA_WATER, ratio: float = 1.05
-                   ) -> VoxelCurve:
+def voxel_drainage(image: VoxelImage, gamma: float = GAMMA_WATER, ratio: float = 1.05,
+                   conn: str = "min") -> VoxelCurve:
     """Primary drainage by pore morphology with trapping of water (PoreSpy ``drainage``).
 
     Parameters
@@ -413,6 +419,8 @@ def voxel_drainage(image: VoxelImage, gamma: float = GAMMA_WATER, ratio: float =
         Surface tension [N/m]; Pc = 2 gamma / r, r the ball radius [m].
     ratio : float
         Pc step ratio of the grid (`pc_levels`).
+    conn : {"min", "max"}
+        Voxel connectivity of the phases: 6 (faces, default) or 26 neighbours.
 
     Returns
     -------
@@ -421,8 +429,9 @@ def voxel_drainage(image: VoxelImage, gamma: float = GAMMA_WATER, ratio: float =
     """
     import time
 
-    ps = _porespy()
     gamma = _check_gamma(gamma)
+    conn = _check_conn(conn)
+    ps = _porespy()
     t = time.perf_counter()
     dt = _dt(image)
     levels = pc_levels(image, gamma, ratio, dt)
@@ -430,7 +439,7 @@ def voxel_drainage(image: VoxelImage, gamma: float = GAMMA_WATER, ratio: float =
         pc = 2.0 * gamma / (dt * image.voxel_size)
     bottom, top = _faces(image)
     r = ps.simulations.drainage(im=image.void, pc=pc, dt=dt, inlets=top, outlets=bottom,
-                                steps=levels)
+                                steps=levels, conn=conn)
     sat = _drained(r.im_pc, image.counted(), levels)
     sat_box = _drained(r.im_pc, image.void, levels)
     n = int(image.counted().sum())
@@ -455,7 +464,8 @@ def _filled(im_pc, counted, levels):
 
 
 def voxel_imbibition(image: VoxelImage, initial: VoxelCurve | np.ndarray | None = None,
-                     gamma: float = GAMMA_WATER, ratio: float = 1.05) -> VoxelCurve:
+                     gamma: float = GAMMA_WATER, ratio: float = 1.05, conn: str = "min"
+                     ) -> VoxelCurve:
     """Imbibition by pore morphology with trapping of air (PoreSpy ``imbibition``).
 
     Parameters
@@ -469,6 +479,8 @@ def voxel_imbibition(image: VoxelImage, initial: VoxelCurve | np.ndarray | None 
         Surface tension [N/m].
     ratio : float
         Pc step ratio (`pc_levels`; the same grid as `voxel_drainage`).
+    conn : {"min", "max"}
+        Voxel connectivity of the phases: 6 (faces, default) or 26 neighbours.
 
     Returns
     -------
@@ -477,8 +489,9 @@ def voxel_imbibition(image: VoxelImage, initial: VoxelCurve | np.ndarray | None 
     """
     import time
 
-    ps = _porespy()
     gamma = _check_gamma(gamma)
+    conn = _check_conn(conn)
+    ps = _porespy()
     t = time.perf_counter()
     if isinstance(initial, VoxelCurve):
         residual = initial.water & image.void
@@ -504,7 +517,7 @@ def voxel_imbibition(image: VoxelImage, initial: VoxelCurve | np.ndarray | None 
         bottom = bottom & ~residual
         top = top & ~residual
     r = ps.simulations.imbibition(im=image.void, pc=pc, dt=dt, inlets=bottom, outlets=top,
-                                  residual=residual, steps=levels)
+                                  residual=residual, steps=levels, conn=conn)
     counted = image.counted()
     n = int(counted.sum())
     lv = levels[::-1]
@@ -521,7 +534,7 @@ def voxel_imbibition(image: VoxelImage, initial: VoxelCurve | np.ndarray | None 
 
 
 def voxel_curves(packing: Packing, resolution: float, network=None,
-                 gamma: float = GAMMA_WATER, ratio: float = 1.05
+                 gamma: float = GAMMA_WATER, ratio: float = 1.05, conn: str = "min"
                  ) -> tuple[VoxelCurve, VoxelCurve, VoxelImage]:
     """Primary drainage and main imbibition of a walled packing on its voxel image.
 
@@ -538,6 +551,8 @@ def voxel_curves(packing: Packing, resolution: float, network=None,
         Surface tension [N/m].
     ratio : float
         Pc step ratio of the grid.
+    conn : {"min", "max"}
+        Voxel connectivity: 6 (default) or 26 neighbours.
 
     Returns
     -------
@@ -546,8 +561,8 @@ def voxel_curves(packing: Packing, resolution: float, network=None,
     image = voxelize(packing, resolution)
     if network is not None:
         image.region = network_region(image, network, packing)
-    dr = voxel_drainage(image, gamma, ratio)
-    im = voxel_imbibition(image, dr, gamma, ratio)
+    dr = voxel_drainage(image, gamma, ratio, conn)
+    im = voxel_imbibition(image, dr, gamma, ratio, conn)
     return dr, im, image
 
 

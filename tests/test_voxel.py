@@ -66,6 +66,11 @@ def test_bad_input_names_the_field(rsa):
     per = rsa_packing(10, 1.0, 8.0, seed=1)
     with pytest.raises(VoxelError, match="periodic"):
         voxelize(per, 10)
+    img = voxelize(p, 4)
+    with pytest.raises(VoxelError, match="conn"):
+        voxel_drainage(img, GAMMA, conn="faces")
+    with pytest.raises(VoxelError, match="gamma"):
+        voxel_imbibition(img, None, gamma=-1.0)
 
 
 def _column(nz=64, r_tube=5.0, r_body=11.0, z_body=32.0, top_open=True, bypass=False):

@@ -70,21 +70,23 @@ def granpore_row(net, log=print) -> tuple[dict, list]:
     return row, curves
 
 
-def voxel_run(pk, net, res: float, runs, log=print) -> dict:
-    """One resolution (cached in per_resolution/res<R>.json + .npz)."""
+def voxel_run(pk, net, res: float, runs, conn: str = "min", log=print) -> dict:
+    """One resolution (cached in per_resolution/res<R>.json + .npz; conn 'max': 26-connected
+    phases, res<R>_conn26)."""
     from granpore.voxel import entry_pc, pc_at_saturation, voxel_curves
 
-    tag = f"res{res:g}"
+    tag = f"res{res:g}" + ("_conn26" if conn == "max" else "")
     jpath, npath = runs / f"{tag}.json", runs / f"{tag}.npz"
     if jpath.exists() and npath.exists():
         log(f"  {tag}: reused")
         return json.loads(jpath.read_text())
     t = time.perf_counter()
-    dr, im, img = voxel_curves(pk, res, net, gamma=GAMMA)
+    dr, im, img = voxel_curves(pk, res, net, gamma=GAMMA, conn=conn)
     wall = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6    # kB -> GB
     region_void = float(img.counted().sum()) * img.voxel_size ** 3
-    row = {"method": f"voxel {res:g}/d", "resolution": res, "s_max": im.s_max, "s_r": dr.s_r,
+    label = f"voxel {res:g}/d" + (", 26-connected" if conn == "max" else "")
+    row = {"method": label, "resolution": res, "conn": conn, "s_max": im.s_max, "s_r": dr.s_r,
            "entry_pc_pa": entry_pc(dr.pc, dr.saturation),
            "pc50_drainage_pa": pc_at_saturation(dr.pc, dr.saturation, 0.5, "drainage"),
            "pc50_imbibition_pa": pc_at_saturation(im.pc, im.saturation, 0.5, "imbibition"),
@@ -178,13 +180,18 @@ def main(argv=None) -> int:
     rows = [g_row]
     for res in res_list:
         voxel_run(pk, net, res, runs)
-    for jp in sorted(runs.glob("res*.json"), key=lambda q: float(q.stem[3:])):
-        row = json.loads(jp.read_text())
+    if not a.quick:     # connectivity: the same image at 20 per d with 26-connected phases
+        voxel_run(pk, net, 20.0, runs, conn="max")
+    found = [json.loads(q.read_text()) | {"_path": q} for q in runs.glob("res*.json")]
+    for row in sorted(found, key=lambda r: (r.get("conn", "min") == "max", r["resolution"])):
+        jp = row.pop("_path")
         if a.quick != (row["resolution"] in (6.0, 8.0)):
             continue
         z = np.load(jp.with_suffix(".npz"))
         rows.append({**row, **metrics(z["dr_pc"], z["dr_s"], z["im_pc"], z["im_s"],
                                       float(z["dr_s"][-1]))})
+        if row.get("conn", "min") == "max":
+            continue            # in the table, not in the figure
         lab = f"{row['resolution']:g}"
         curves += [(lab, "primary_drainage", z["dr_pc"], z["dr_s"]),
                    (lab, "main_imbibition", z["im_pc"], z["im_s"])]
