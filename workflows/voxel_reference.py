@@ -9,7 +9,7 @@ results/voxel/: voxel_reference.csv/.md (S_max, S_r, entry Pc, Pc at S = 0.5 per
 curves.csv (every curve), voxel_curves.png, run.json. Each resolution is kept in
 results/voxel/per_resolution/ and reused, so resolutions can be added in later runs.
 
-    python workflows/voxel_reference.py                       # 10, 20, 30 voxels per diameter
+    python workflows/voxel_reference.py                   # 10, 20, 30 per diameter, 20 26-connected
     python workflows/voxel_reference.py --resolutions 40      # add 40 (about 1 GB per 1e7 voxels)
     python workflows/voxel_reference.py --quick               # 6 and 8 voxels per diameter
 
