@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from ._numba import njit
+from .errors import GranporeError
 from .packing.core import Packing
 
 __all__ = ["GAMMA_WATER", "VoxelCurve", "VoxelImage", "network_region", "pc_at_saturation",
@@ -58,7 +59,7 @@ __all__ = ["GAMMA_WATER", "VoxelCurve", "VoxelImage", "network_region", "pc_at_s
 GAMMA_WATER = 0.072   # N/m, surface tension of water (granpore's default)
 
 
-class VoxelError(ValueError):
+class VoxelError(GranporeError, ValueError):
     """Invalid input to the voxel reference (names the field, the value and what is allowed)."""
 
 

@@ -4,8 +4,9 @@
         [--boundary periodic|walls]
 
 Takes the Hostun scene of workflows/sweeps_study.py (4000 spheres, porosity 0.39) and its
-packing and network from the stage cache (it never starts the DEM: a packing that is not
-cached is an error), then runs primary drainage + main imbibition (event curves) with
+packing and network from the stage cache (a packing not cached is compacted first, a few
+minutes; --cached-only makes that an error), then runs primary drainage + main imbibition
+(event curves) with
 theta_r and theta_a in {0, ANGLE} under the `paper` preset (tube rule on the inscribed
 radii: uniform factors) and the `yade` preset (MS-P radii, rebuilt at theta_r), and prints
 one row per case. A thin user of the public API (run_processes, build_network).
@@ -32,13 +33,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--angle", type=float, default=30.0, help="theta [deg] of the wet cases")
     ap.add_argument("--boundary", default="periodic", choices=["periodic", "walls"])
+    ap.add_argument("--cached-only", action="store_true", help="never start the DEM")
     a = ap.parse_args(argv)
     g = next(x for x in groups(False, ["hostun"], a.seed, 0, [])
              if x["boundary"] == a.boundary and x["seed"] == a.seed)
     cache = stage_cache(Path("."), a.cache)
-    if not packing_cached(g["scene"], cache):
+    if a.cached_only and not packing_cached(g["scene"], cache):
         print(f"no cached packing for the Hostun {a.boundary} seed {a.seed} scene in "
-              f"{cache.root}; this workflow does not run the DEM", file=sys.stderr)
+              f"{cache.root}; --cached-only: no DEM here", file=sys.stderr)
         return 2
     _, pk, net0, _ = packing_and_network(g["scene"], cache)
     t = time.perf_counter()

@@ -1,11 +1,13 @@
 """Merged pores: S_max, S_r, alpha and n, unmerged vs each merge criterion over its constant.
 
-    python workflows/merge_study.py --cache /work/cache11      # the 30 cached packings
-    python workflows/merge_study.py --analyse-only             # tables and figure from rows
+    python workflows/merge_study.py --cache CACHE      # cached packings; DEM for the missing ones
+    python workflows/merge_study.py --cache CACHE --cached-only   # only those already cached
+    python workflows/merge_study.py --analyse-only     # tables and figure from rows.csv
 
 Packings and networks: the groups of workflows/sweeps_study.py (Hostun sand, 4000 spheres,
 porosity 0.39, periodic and walled, 6 realisations; AGM phi = 0.20, 0.30, 0.40, periodic and
-walled, 3 realisations), through the stage cache (only cached packings are used: no DEM).
+walled, 3 realisations), through the stage cache (a packing not cached is compacted first,
+minutes each; --cached-only skips it).
 On every network: the unit network and `granpore.network.merge.merge_pores` with the throat
 criterion r_ij >= c min(r_i, r_j) (c = 0.75 ... 0.95; 0.85 the default from the lattices) and
 the inscribed-sphere overlap criterion |c_i - c_j| < f (r_i + r_j) (f = 0.5 ... 1.25; 1 the
@@ -174,6 +176,8 @@ def main(argv=None) -> int:
     p = base_parser(__doc__.split("\n\n")[0], "results/merge")
     p.add_argument("--analyse-only", action="store_true", help="tables from rows.csv")
     p.add_argument("--limit", type=int, default=None, help="first N networks only")
+    p.add_argument("--cached-only", action="store_true",
+                   help="skip networks whose packing is not in the cache (no DEM here)")
     a = p.parse_args(argv)
     out = output_dir(a.out)
     t0 = time.perf_counter()
@@ -182,11 +186,12 @@ def main(argv=None) -> int:
         gs = groups(False, ["hostun", "agm"], 6, 3, (0.20, 0.30, 0.40))
         rows = []
         for g in gs[:a.limit]:
-            if not packing_cached(g["scene"], cache):
+            cached = packing_cached(g["scene"], cache)
+            if not cached and a.cached_only:
                 print(f"    skip {g['material']} {g['boundary']} {g['phi']} seed {g['seed']}: "
-                      "packing not cached (no DEM here)", flush=True)
+                      "packing not cached (--cached-only)", flush=True)
                 continue
-            _, pk, net, _ = packing_and_network(g["scene"], cache, retry_walls=False)
+            _, pk, net, _ = packing_and_network(g["scene"], cache, retry_walls=not cached)
             rows.extend(measure(g, pk, net))
             write_csv(pd.DataFrame(rows), out / "rows.csv")
     rows = pd.read_csv(out / "rows.csv")
