@@ -621,6 +621,22 @@ class UnitRings:
             self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta))
         self.kappa_max = np.stack([e.kappa_max for e in self.edges], 1)
         self.kappa_inf = np.stack([e.kappa_inf for e in self.edges], 1)
+        self._packed = None
+
+    def packed(self):
+        """The edge data for the compiled kernels (`granpore.invasion._ring_kernels`):
+        E (M, 6, 7) = (R1, R2, d, cos theta, sin theta, kappa_max, kappa_inf), the tables
+        UT, AT (M, 6, G) (log r1, asinh(kappa (R1 + R2)))."""
+        if self._packed is None:
+            cols = []
+            for e in self.edges:
+                c = np.cos(e.theta)
+                sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+                cols.append(np.stack([e.R1, e.R2, e.d, c, sn, e.kappa_max, e.kappa_inf], -1))
+            self._packed = (np.ascontiguousarray(np.stack(cols, 1)),
+                            np.ascontiguousarray(np.stack([e.u_table for e in self.edges], 1)),
+                            np.ascontiguousarray(np.stack([e.a_table for e in self.edges], 1)))
+        return self._packed
 
     def beta(self, a: int, b: int, kappa) -> np.ndarray:
         """Filling angle [rad] on sphere a of the ring on edge (a, b) at kappa (NaN where
@@ -679,7 +695,44 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     A 1-D root in kappa (the filling angles grow as kappa falls), searched between the
     rings' existence (the gap limit of either edge) and the ring limit beta + theta = 90
     degrees (NaN if they do not meet before it). In a face between two air units the merged
-    rings close the throat (snap-off; see `granpore.invasion.cooperative`)."""
+    rings close the throat (snap-off; see `granpore.invasion.cooperative`).
+
+    Compiled: per element the scan and the Illinois steps of `_root_in_kappa`, each step
+    inverting both rings (`_EdgeRings.at`) in scalar code, stopping as soon as that element
+    converges; `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
+    from ._ring_kernels import ring_merger_kernel
+
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    rings = UnitRings(X, R, th) if rings is None else rings
+    E, UT, AT = rings.packed()
+    t = np.linspace(0.0, 1.0, 16)
+    out = np.full((len(X), 4, 3), np.nan)
+    for f, face in enumerate(FACES):
+        for m, a in enumerate(face):
+            b, cc = [v for v in face if v != a]
+            alpha = _angle(X[:, b] - X[:, a], X[:, cc] - X[:, a])
+            eb, ec = EDGE_INDEX[frozenset((a, b))], EDGE_INDEX[frozenset((a, cc))]
+            scale = 1.0 / R[:, a]
+            k_hi = np.minimum(rings.kappa_max[:, eb], rings.kappa_max[:, ec])
+            k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
+            k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
+            k_lo = k_lo + 1e-9 * scale
+            out[:, f, m] = ring_merger_kernel(
+                E, UT, AT, eb, ec, EDGES[eb][0] == a, EDGES[ec][0] == a,
+                np.ascontiguousarray(alpha), np.ascontiguousarray(scale),
+                np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t)
+    return out
+
+
+@_quiet
+def ring_merger_curvature_reference(X, R, theta=0.0,
+                                    rings: UnitRings | None = None) -> np.ndarray:
+    """(d) Ring merger, `ring_merger_curvature` in vectorised numpy: the original
+    implementation (fixed-length array passes of bisection and Illinois steps, the rings
+    inverted for the whole batch at every step; slow), kept as the oracle the compiled
+    version is tested against. Same arguments and result."""
     th = _check_theta(theta)
     X = np.asarray(X, float)
     R = np.asarray(R, float)
