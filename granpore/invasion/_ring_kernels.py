@@ -103,14 +103,45 @@ def ring_at_scalar(kappa, E, ut, at):
     return r1, beta1, beta2
 
 
+MERGER, MENISCUS_RING = 0, 1   # the criterion a root kernel solves for
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _merger_gg(s, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
+def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
+    """The gap g(kappa), kappa = scale sinh(s), positive while the interfaces are apart,
+    with `_root_in_kappa`'s nan_to_num (NaN, +inf -> 1; -inf -> -1).
+
+    MERGER: p = (alpha,); g = alpha - beta_a^(ab) - beta_a^(ac) (rings on edges b, c).
+    MENISCUS_RING: p = (S0, e1, e2, n (3 each), X0, X1, Y0, Y1, z0, z1, z2, side sign,
+    X_k, X_f (3 each), R_k, cos theta, sin theta); g = angle(C - X_k, X_f - X_k) - omega_k
+    - beta_k^(kf) (the ring on edge b)."""
     k = scale * math.sinh(s)
-    _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
-    beta_b = b1 if first_b else b2
-    _, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
-    beta_c = c1 if first_c else c2
-    g = alpha - beta_b - beta_c
+    if mode == MERGER:
+        _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+        beta_b = b1 if first_b else b2
+        _, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
+        beta_c = c1 if first_c else c2
+        g = p[0] - beta_b - beta_c
+    else:
+        rho = 2.0 / k
+        X = p[12] + rho * p[13]
+        Y = p[14] + rho * p[15]
+        Z2 = p[16] + p[17] * rho + p[18] * rho * rho
+        Z = math.sqrt(Z2) if Z2 >= 0 else NAN
+        sZ = p[19] * Z
+        vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
+        vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
+        vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
+        wx = p[23] - p[20]
+        wy = p[24] - p[21]
+        wz = p[25] - p[22]
+        cx = vy * wz - vz * wy
+        cy = vz * wx - vx * wz
+        cz = vx * wy - vy * wx
+        ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
+        om = math.atan2(rho * p[28], p[26] + rho * p[27])
+        _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+        g = ang - om - (b1 if first_b else b2)
     if math.isnan(g) or g == np.inf:
         return 1.0
     if g == -np.inf:
@@ -119,16 +150,23 @@ def _merger_gg(s, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
 
 
 @njit(cache=True, error_model="numpy")
-def ring_merger_kernel(E, UT, AT, eb, ec, first_b, first_c, alpha, scale, k_lo, k_hi, t):
-    """(M,) merger curvature of one (face, corner) of M units: `ring_geometry._root_in_kappa`
-    of alpha - beta_a^(ab) - beta_a^(ac), the rings on edges eb, ec (E (M, 6, 7), UT, AT
-    (M, 6, G)); first_b / first_c: the corner is the edge's first sphere; t the scan grid."""
-    M = alpha.shape[0]
+def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi, t, ok):
+    """(M,) `ring_geometry._root_in_kappa` of the gap `_gap(mode, ...)` for M elements: the
+    first curvature below k_hi where the gap reaches 0 (scan of asinh(kappa/scale) at the
+    fractions t from the top, Illinois in the first cell with a sign change); k_hi where the
+    gap is <= 0 at k_hi, NaN where it stays positive down to k_lo or where not ok.
+    P (M, K) the per-element parameters of `_gap`; E (M, 6, 7), UT, AT (M, 6, G) the ring
+    families, eb, ec the edges of the rings, first_b / first_c whether the sphere is the
+    edge's first."""
+    M = scale.shape[0]
     out = np.empty(M)
     n_scan = t.shape[0]
     for m in range(M):
+        if not ok[m]:
+            out[m] = NAN
+            continue
         sc_ = scale[m]
-        al = alpha[m]
+        p = P[m]
         Eb, utb, atb = E[m, eb], UT[m, eb], AT[m, eb]
         Ec, utc, atc = E[m, ec], UT[m, ec], AT[m, ec]
         s_hi = math.asinh(k_hi[m] / sc_)
@@ -136,7 +174,7 @@ def ring_merger_kernel(E, UT, AT, eb, ec, first_b, first_c, alpha, scale, k_lo, 
         first = -1
         for i in range(n_scan):
             x = s_hi + (s_lo - s_hi) * t[i]
-            if _merger_gg(x, sc_, al, Eb, utb, atb, first_b, Ec, utc, atc, first_c) <= 0:
+            if _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c) <= 0:
                 first = i
                 break
         if first < 0:
@@ -147,9 +185,9 @@ def ring_merger_kernel(E, UT, AT, eb, ec, first_b, first_c, alpha, scale, k_lo, 
             continue
         a = s_hi + (s_lo - s_hi) * t[first - 1]
         b = s_hi + (s_lo - s_hi) * t[first]
-        # Illinois, as ring_geometry._illinois (n=60, tol=1e-12, ftol=1e-13)
-        fa = _merger_gg(a, sc_, al, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
-        fb = _merger_gg(b, sc_, al, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        # Illinois, as ring_geometry._illinois (n=60), to full convergence
+        fa = _gap(mode, a, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        fb = _gap(mode, b, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
         side = 0
         hopeless = not (_sign(fa) * _sign(fb) < 0)
         for _ in range(60):
@@ -157,7 +195,7 @@ def ring_merger_kernel(E, UT, AT, eb, ec, first_b, first_c, alpha, scale, k_lo, 
             x = b - fb * (b - a) / den if den != 0 else 0.5 * (a + b)
             if not (math.isfinite(x) and x >= min(a, b) and x <= max(a, b)):
                 x = 0.5 * (a + b)
-            fx = _merger_gg(x, sc_, al, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+            fx = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
             if _sign(fx) == _sign(fb):
                 if side == 1:
                     fa = 0.5 * fa

@@ -700,7 +700,7 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     Compiled: per element the scan and the Illinois steps of `_root_in_kappa`, each step
     inverting both rings (`_EdgeRings.at`) in scalar code, stopping as soon as that element
     converges; `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
-    from ._ring_kernels import ring_merger_kernel
+    from ._ring_kernels import MERGER, root_kernel
 
     th = _check_theta(theta)
     X = np.asarray(X, float)
@@ -719,10 +719,11 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
             k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
             k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
             k_lo = k_lo + 1e-9 * scale
-            out[:, f, m] = ring_merger_kernel(
-                E, UT, AT, eb, ec, EDGES[eb][0] == a, EDGES[ec][0] == a,
-                np.ascontiguousarray(alpha), np.ascontiguousarray(scale),
-                np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t)
+            out[:, f, m] = root_kernel(
+                MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
+                EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
+                np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
+                np.ones(len(X), bool))
     return out
 
 
@@ -763,7 +764,51 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
     edge (k, f): angle(C_f - S_k, S_f - S_k) = omega_k + beta_k^(kf).
 
     Searched from the meniscus's (and the ring's) existence down to the unit's Haines
-    curvature (a); NaN where it does not happen before (a)."""
+    curvature (a); NaN where it does not happen before (a).
+
+    Compiled like `ring_merger_curvature` (the meniscus centre from the face's linear
+    construction, computed once per face); `meniscus_ring_curvature_reference` is the numpy
+    original (the test oracle)."""
+    from ._ring_kernels import MENISCUS_RING, root_kernel
+
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    rings = UnitRings(X, R, th) if rings is None else rings
+    E, UT, AT = rings.packed()
+    t = np.linspace(0.0, 1.0, 16)
+    c, sn = np.cos(th), np.sin(th)
+    out = np.full((len(X), 4, 3), np.nan)
+    ka = haines_curvature(X, R, th)
+    kf = _face_exists_kappa(X, R, th)
+    for f, face in enumerate(FACES):
+        S, Rf = X[:, list(face)], R[:, list(face)]
+        e1, e2, n, X0, X1, Y0, Y1, z0, z1, z2 = _face_linear(S, Rf, c)
+        sgn = np.where(_dot(X[:, f] - S[:, 0, :], n) >= 0, 1.0, -1.0)
+        lin = np.stack([X0, X1, Y0, Y1, z0, z1, z2, sgn], -1)
+        for m, k in enumerate(face):
+            e = EDGE_INDEX[frozenset((k, f))]
+            k_hi = np.minimum(kf[:, f], rings.kappa_max[:, e])
+            k_hi = k_hi * (1.0 - 1e-12)
+            ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > ka)
+            if not np.any(ok):
+                continue
+            P = np.concatenate([S[:, 0, :], e1, e2, n, lin, X[:, k], X[:, f],
+                                R[:, k, None], np.full((len(X), 2), (c, sn))], 1)
+            out[:, f, m] = root_kernel(
+                MENISCUS_RING, np.ascontiguousarray(P), E, UT, AT, e, e,
+                EDGES[e][0] == k, EDGES[e][0] == k, np.ascontiguousarray(1.0 / R[:, k]),
+                np.ascontiguousarray(np.where(ok, ka, 1.0)),
+                np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok)
+    return out
+
+
+@_quiet
+def meniscus_ring_curvature_reference(X, R, theta=0.0,
+                                      rings: UnitRings | None = None) -> np.ndarray:
+    """(c) Meniscus touches a ring, `meniscus_ring_curvature` in vectorised numpy: the
+    original implementation (slow), kept as the oracle the compiled version is tested
+    against. Same arguments and result."""
     th = _check_theta(theta)
     X = np.asarray(X, float)
     R = np.asarray(R, float)

@@ -54,3 +54,14 @@ def test_ring_merger_kernel_matches_numpy_reference_all_units(units300, theta_de
     rings = rg.UnitRings(X, R, th)
     _agree(rg.ring_merger_curvature(X, R, th, rings=rings),
            rg.ring_merger_curvature_reference(X, R, th, rings=rings))
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 20.0])
+def test_meniscus_ring_kernel_matches_numpy_reference(units300, theta_deg):
+    X, R = units300
+    th = np.radians(theta_deg)
+    rings = rg.UnitRings(X, R, th)
+    new = rg.meniscus_ring_curvature(X, R, th, rings=rings)
+    ref = rg.meniscus_ring_curvature_reference(X, R, th, rings=rings)
+    _agree(new, ref)
+    assert np.any(np.isfinite(ref)) and np.any(np.isnan(ref))
