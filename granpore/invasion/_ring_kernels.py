@@ -208,3 +208,120 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
                 break
         out[m] = sc_ * math.sinh(b)
     return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _valid(R1, R2, d, u, c, sn, th):
+    """Whether log r1 = u is on the ring family: neck open, beta + theta < 90 degrees on
+    both spheres, finite curvature."""
+    r2, k, b1, b2 = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    return r2 > 0 and b1 + th < HALF_PI and b2 + th < HALF_PI and math.isfinite(k)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _kappa_valid(R1, R2, d, u, c, sn):
+    r2, k, _, _ = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    return k if r2 > 0 else -np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol):
+    """`ring_geometry._EdgeRings._scan` per edge: the first valid run of the log grid
+    log(r1 / (R1 + R2)) = g, its ends refined by 70 bisection steps, the largest curvature
+    by 90 golden-section steps (the counts of the numpy reference; a bisection stops early
+    once its midpoint no longer moves, which leaves its result unchanged). Returns log_lo,
+    log_hi (= u_end), kappa_max, kappa_inf, gapped (arrays of len(R1))."""
+    n = R1.shape[0]
+    G = g.shape[0]
+    log_lo = np.empty(n)
+    u_end_o = np.empty(n)
+    kmax_o = np.empty(n)
+    kinf_o = np.empty(n)
+    gapped_o = np.empty(n, np.bool_)
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    for e in range(n):
+        a1, a2, dd, t_, c_, s_ = R1[e], R2[e], d[e], th[e], c[e], sn[e]
+        s = a1 + a2
+        gapped = dd - s > contact_tol * s
+        ls = math.log(s)
+        i0 = -1
+        i1 = G - 1
+        j = 0
+        kbest = -np.inf
+        for i in range(G):
+            r2, k, b1, b2 = ring_state_scalar(a1, a2, dd, math.exp(ls + g[i]), c_, s_)
+            if r2 > 0 and b1 + t_ < HALF_PI and b2 + t_ < HALF_PI and math.isfinite(k):
+                if i0 < 0:
+                    i0 = i
+                if k > kbest:
+                    kbest = k
+                    j = i
+            elif i0 >= 0:
+                i1 = i - 1
+                break
+        anyok = i0 >= 0
+        if not anyok:
+            i0 = 0
+        # start of the run: bisection of "not valid" between U[i0-1] and U[i0]
+        u_first = ls + g[i0]
+        if i0 > 0:
+            lo = ls + g[i0 - 1]
+            hi = u_first
+            for _ in range(70):
+                mid = 0.5 * (lo + hi)
+                if mid == lo or mid == hi:      # no further step can change (lo, hi)
+                    break
+                if not _valid(a1, a2, dd, mid, c_, s_, t_):
+                    lo = mid
+                else:
+                    hi = mid
+            u_start = 0.5 * (lo + hi)
+        else:
+            u_start = u_first
+        u_last = ls + g[i1]
+        if i1 < G - 1:
+            lo = u_last
+            hi = ls + g[i1 + 1]
+            for _ in range(70):
+                mid = 0.5 * (lo + hi)
+                if mid == lo or mid == hi:      # no further step can change (lo, hi)
+                    break
+                if _valid(a1, a2, dd, mid, c_, s_, t_):
+                    lo = mid
+                else:
+                    hi = mid
+            u_end = 0.5 * (lo + hi)
+        else:
+            u_end = u_last
+        # golden section for the largest curvature around grid point j
+        lo = max(ls + g[max(j - 1, 0)], u_start)
+        hi = min(ls + g[min(j + 1, G - 1)], u_end)
+        x1 = hi - gr * (hi - lo)
+        x2 = lo + gr * (hi - lo)
+        f1 = _kappa_valid(a1, a2, dd, x1, c_, s_)
+        f2 = _kappa_valid(a1, a2, dd, x2, c_, s_)
+        for _ in range(90):
+            if f1 > f2:
+                hi = x2
+                xn = hi - gr * (hi - lo)
+                fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
+                x2, f2, x1, f1 = x1, f1, xn, fn
+            else:
+                lo = x1
+                xn = lo + gr * (hi - lo)
+                fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
+                x2, f2, x1, f1 = xn, fn, x2, f2
+        um = 0.5 * (lo + hi)
+        if gapped:
+            log_lo[e] = um
+        elif i0 > 0:
+            log_lo[e] = u_start
+        else:
+            log_lo[e] = math.log(1e-13 * s)
+        kmax = _kappa_valid(a1, a2, dd, um, c_, s_) if gapped else np.inf
+        _, kinf, _, _ = ring_state_scalar(a1, a2, dd, math.exp(u_end), c_, s_)
+        kmax_o[e] = kmax if anyok else -np.inf
+        kinf_o[e] = kinf if anyok else np.inf
+        u_end_o[e] = u_end
+        gapped_o[e] = gapped
+    return log_lo, u_end_o, kmax_o, kinf_o, gapped_o

@@ -273,8 +273,9 @@ class _EdgeRings:
     GRID = 384
     TABLE = 48
 
-    def __init__(self, R1, R2, d, theta):
+    def __init__(self, R1, R2, d, theta, reference=False):
         th = _check_theta(theta)
+        scan = self._scan_reference if reference else self._scan
         self.R1, self.R2, self.d, self.theta = np.broadcast_arrays(
             *(np.asarray(v, dtype=np.float64) for v in (R1, R2, d, th)))
         shape = self.R1.shape
@@ -284,7 +285,7 @@ class _EdgeRings:
         gapped_o = np.empty(n, bool)
         for c0 in range(0, n, 2048):
             sl = slice(c0, min(n, c0 + 2048))
-            res = self._scan(*(v[sl] for v in fl))
+            res = scan(*(v[sl] for v in fl))
             lo_o[sl], hi_o[sl], km_o[sl], ki_o[sl], gapped_o[sl] = res
         self.log_lo, self.log_hi = lo_o.reshape(shape), hi_o.reshape(shape)
         self.kappa_max, self.kappa_inf = km_o.reshape(shape), ki_o.reshape(shape)
@@ -301,6 +302,19 @@ class _EdgeRings:
 
     @classmethod
     def _scan(cls, R1, R2, d, th):
+        """(log_lo, log_hi, kappa_max, kappa_inf, gapped) per edge: compiled
+        (`_ring_kernels.edge_scan_kernel`); `_scan_reference` is the numpy original."""
+        from ._ring_kernels import edge_scan_kernel
+
+        c = np.cos(th)
+        sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+        g = np.linspace(np.log(1e-13), np.log(_R1_SPAN), cls.GRID)       # log(r1 / s)
+        return edge_scan_kernel(*(np.ascontiguousarray(v, dtype=np.float64)
+                                  for v in (R1, R2, d, th, c, sn)), g, _CONTACT_TOL)
+
+    @classmethod
+    def _scan_reference(cls, R1, R2, d, th):
+        """`_scan` in vectorised numpy (the test oracle)."""
         s = R1 + R2
         gapped = d - s > _CONTACT_TOL * s
         g = np.linspace(np.log(1e-13), np.log(_R1_SPAN), cls.GRID)       # log(r1 / s)
@@ -612,13 +626,13 @@ class UnitRings:
     kappa_inf (M, 6) (beta + theta -> 90 degrees), and `beta(e, vertex, kappa)`."""
 
     @_quiet
-    def __init__(self, X, R, theta=0.0):
+    def __init__(self, X, R, theta=0.0, reference=False):
         X = np.asarray(X, float)
         R = np.asarray(R, float)
         self.edges = []
         for a, b in EDGES:
             d = _norm(X[:, b] - X[:, a])
-            self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta))
+            self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta, reference=reference))
         self.kappa_max = np.stack([e.kappa_max for e in self.edges], 1)
         self.kappa_inf = np.stack([e.kappa_inf for e in self.edges], 1)
         self._packed = None

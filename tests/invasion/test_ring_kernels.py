@@ -5,7 +5,11 @@ reference it replaces, on the units of a random polydisperse packing: the same N
 Agreement is limited by the reference's own stopping rule, not by the kernels: the numpy
 Illinois steps stop a batch once every element is within 1e-12 in asinh(kappa R) (or its
 residual below 1e-13 rad), while the kernels step each element to full convergence; so the
-curvatures agree to ~1e-11 relative, not bit for bit."""
+curvatures agree to ~1e-11 relative, not bit for bit. numpy's vectorised exp/atan2/asinh
+differ from the C library's (which the kernels use) in the last bit for a few per cent of
+arguments, so even fixed-count loops agree only to rounding; where a quantity is the
+position of a flat maximum (the start of a gapped edge's branch, log r1 at kappa_max) that
+rounding moves it by ~sqrt(eps) ~ 1e-8 while the maximum itself agrees to ~1e-12."""
 
 from __future__ import annotations
 
@@ -35,13 +39,33 @@ def _agree(new, ref):
 
 
 @pytest.mark.parametrize("theta_deg", [0.0, 20.0])
-def test_ring_merger_kernel_matches_numpy_reference(units300, theta_deg):
+def test_ring_families_match_numpy_reference(units300, theta_deg):
     X, R = units300
-    X, R = X[:250], R[:250]          # a subset keeps the numpy reference to seconds
     th = np.radians(theta_deg)
-    rings = rg.UnitRings(X, R, th)
-    new = rg.ring_merger_curvature(X, R, th, rings=rings)
-    ref = rg.ring_merger_curvature_reference(X, R, th, rings=rings)
+    new = rg.UnitRings(X, R, th)
+    ref = rg.UnitRings(X, R, th, reference=True)
+    for en, er in zip(new.edges, ref.edges):
+        np.testing.assert_array_equal(en.gapped, er.gapped)
+        for name, rtol in (("kappa_max", 1e-11), ("kappa_inf", 1e-11), ("log_hi", 1e-11),
+                           ("log_lo", 1e-6)):
+            a, b = getattr(en, name), getattr(er, name)
+            np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
+            np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+            np.testing.assert_array_equal(a[np.isinf(a)], b[np.isinf(b)])
+            f = np.isfinite(b)
+            np.testing.assert_allclose(a[f], b[f], rtol=rtol, atol=0.0, err_msg=name)
+    assert np.any(new.edges[0].gapped) and np.any(~new.edges[0].gapped)
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 20.0])
+def test_ring_merger_all_compiled_matches_all_reference(units300, theta_deg):
+    """Families, inversion and root all compiled against all numpy."""
+    X, R = units300
+    X, R = X[:250], R[:250]
+    th = np.radians(theta_deg)
+    new = rg.ring_merger_curvature(X, R, th)
+    ref = rg.ring_merger_curvature_reference(X, R, th, rings=rg.UnitRings(X, R, th,
+                                                                         reference=True))
     _agree(new, ref)
     assert 0.1 < np.mean(np.isnan(ref)) < 0.9      # both patterns occur
 
@@ -59,9 +83,20 @@ def test_ring_merger_kernel_matches_numpy_reference_all_units(units300, theta_de
 @pytest.mark.parametrize("theta_deg", [0.0, 20.0])
 def test_meniscus_ring_kernel_matches_numpy_reference(units300, theta_deg):
     X, R = units300
+    X, R = X[:600], R[:600]
     th = np.radians(theta_deg)
     rings = rg.UnitRings(X, R, th)
     new = rg.meniscus_ring_curvature(X, R, th, rings=rings)
     ref = rg.meniscus_ring_curvature_reference(X, R, th, rings=rings)
     _agree(new, ref)
     assert np.any(np.isfinite(ref)) and np.any(np.isnan(ref))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("theta_deg", [0.0, 20.0])
+def test_meniscus_ring_kernel_matches_numpy_reference_all_units(units300, theta_deg):
+    X, R = units300
+    th = np.radians(theta_deg)
+    rings = rg.UnitRings(X, R, th, reference=True)
+    _agree(rg.meniscus_ring_curvature(X, R, th),
+           rg.meniscus_ring_curvature_reference(X, R, th, rings=rings))
