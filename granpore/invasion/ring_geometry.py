@@ -40,7 +40,11 @@ branch ends at kappa_inf where beta_k + theta reaches 90 degrees on either spher
 spheres: only as r1 -> inf, kappa_inf = -1/r2(inf) < 0) or, for unequal spheres, where the
 neck closes first (kappa_inf = -inf); curvatures at or below kappa_inf raise ValueError.
 The branch is found per edge by a scan of a log grid of r1 and refined by bisection and
-golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps.
+golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps. The ring
+families and the root searches of (c) and (d) run as compiled scalar loops
+(`granpore.invasion._ring_kernels`, numba); their vectorised numpy originals are kept as
+references (``UnitRings(..., reference=True)``, `meniscus_ring_curvature_reference`,
+`ring_merger_curvature_reference`) and the tests compare the two.
 
 Ring volume: the water between the meniscus and the spheres, rotated about the axis
 (cross-sections of both spheres are concentric discs, so the solid's section is the larger):
