@@ -40,7 +40,11 @@ branch ends at kappa_inf where beta_k + theta reaches 90 degrees on either spher
 spheres: only as r1 -> inf, kappa_inf = -1/r2(inf) < 0) or, for unequal spheres, where the
 neck closes first (kappa_inf = -inf); curvatures at or below kappa_inf raise ValueError.
 The branch is found per edge by a scan of a log grid of r1 and refined by bisection and
-golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps.
+golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps. The ring
+families and the root searches of (c) and (d) run as compiled scalar loops
+(`granpore.invasion._ring_kernels`, numba); their vectorised numpy originals are kept as
+references (``UnitRings(..., reference=True)``, `meniscus_ring_curvature_reference`,
+`ring_merger_curvature_reference`) and the tests compare the two.
 
 Ring volume: the water between the meniscus and the spheres, rotated about the axis
 (cross-sections of both spheres are concentric discs, so the solid's section is the larger):
@@ -273,8 +277,9 @@ class _EdgeRings:
     GRID = 384
     TABLE = 48
 
-    def __init__(self, R1, R2, d, theta):
+    def __init__(self, R1, R2, d, theta, reference=False):
         th = _check_theta(theta)
+        scan = self._scan_reference if reference else self._scan
         self.R1, self.R2, self.d, self.theta = np.broadcast_arrays(
             *(np.asarray(v, dtype=np.float64) for v in (R1, R2, d, th)))
         shape = self.R1.shape
@@ -284,7 +289,7 @@ class _EdgeRings:
         gapped_o = np.empty(n, bool)
         for c0 in range(0, n, 2048):
             sl = slice(c0, min(n, c0 + 2048))
-            res = self._scan(*(v[sl] for v in fl))
+            res = scan(*(v[sl] for v in fl))
             lo_o[sl], hi_o[sl], km_o[sl], ki_o[sl], gapped_o[sl] = res
         self.log_lo, self.log_hi = lo_o.reshape(shape), hi_o.reshape(shape)
         self.kappa_max, self.kappa_inf = km_o.reshape(shape), ki_o.reshape(shape)
@@ -301,6 +306,19 @@ class _EdgeRings:
 
     @classmethod
     def _scan(cls, R1, R2, d, th):
+        """(log_lo, log_hi, kappa_max, kappa_inf, gapped) per edge: compiled
+        (`_ring_kernels.edge_scan_kernel`); `_scan_reference` is the numpy original."""
+        from ._ring_kernels import edge_scan_kernel
+
+        c = np.cos(th)
+        sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+        g = np.linspace(np.log(1e-13), np.log(_R1_SPAN), cls.GRID)       # log(r1 / s)
+        return edge_scan_kernel(*(np.ascontiguousarray(v, dtype=np.float64)
+                                  for v in (R1, R2, d, th, c, sn)), g, _CONTACT_TOL)
+
+    @classmethod
+    def _scan_reference(cls, R1, R2, d, th):
+        """`_scan` in vectorised numpy (the test oracle)."""
         s = R1 + R2
         gapped = d - s > _CONTACT_TOL * s
         g = np.linspace(np.log(1e-13), np.log(_R1_SPAN), cls.GRID)       # log(r1 / s)
@@ -612,15 +630,31 @@ class UnitRings:
     kappa_inf (M, 6) (beta + theta -> 90 degrees), and `beta(e, vertex, kappa)`."""
 
     @_quiet
-    def __init__(self, X, R, theta=0.0):
+    def __init__(self, X, R, theta=0.0, reference=False):
         X = np.asarray(X, float)
         R = np.asarray(R, float)
         self.edges = []
         for a, b in EDGES:
             d = _norm(X[:, b] - X[:, a])
-            self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta))
+            self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta, reference=reference))
         self.kappa_max = np.stack([e.kappa_max for e in self.edges], 1)
         self.kappa_inf = np.stack([e.kappa_inf for e in self.edges], 1)
+        self._packed = None
+
+    def packed(self):
+        """The edge data for the compiled kernels (`granpore.invasion._ring_kernels`):
+        E (M, 6, 7) = (R1, R2, d, cos theta, sin theta, kappa_max, kappa_inf), the tables
+        UT, AT (M, 6, G) (log r1, asinh(kappa (R1 + R2)))."""
+        if self._packed is None:
+            cols = []
+            for e in self.edges:
+                c = np.cos(e.theta)
+                sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+                cols.append(np.stack([e.R1, e.R2, e.d, c, sn, e.kappa_max, e.kappa_inf], -1))
+            self._packed = (np.ascontiguousarray(np.stack(cols, 1)),
+                            np.ascontiguousarray(np.stack([e.u_table for e in self.edges], 1)),
+                            np.ascontiguousarray(np.stack([e.a_table for e in self.edges], 1)))
+        return self._packed
 
     def beta(self, a: int, b: int, kappa) -> np.ndarray:
         """Filling angle [rad] on sphere a of the ring on edge (a, b) at kappa (NaN where
@@ -679,7 +713,45 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     A 1-D root in kappa (the filling angles grow as kappa falls), searched between the
     rings' existence (the gap limit of either edge) and the ring limit beta + theta = 90
     degrees (NaN if they do not meet before it). In a face between two air units the merged
-    rings close the throat (snap-off; see `granpore.invasion.cooperative`)."""
+    rings close the throat (snap-off; see `granpore.invasion.cooperative`).
+
+    Compiled: per element the scan and the Illinois steps of `_root_in_kappa`, each step
+    inverting both rings (`_EdgeRings.at`) in scalar code, stopping as soon as that element
+    converges; `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
+    from ._ring_kernels import MERGER, root_kernel
+
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    rings = UnitRings(X, R, th) if rings is None else rings
+    E, UT, AT = rings.packed()
+    t = np.linspace(0.0, 1.0, 16)
+    out = np.full((len(X), 4, 3), np.nan)
+    for f, face in enumerate(FACES):
+        for m, a in enumerate(face):
+            b, cc = [v for v in face if v != a]
+            alpha = _angle(X[:, b] - X[:, a], X[:, cc] - X[:, a])
+            eb, ec = EDGE_INDEX[frozenset((a, b))], EDGE_INDEX[frozenset((a, cc))]
+            scale = 1.0 / R[:, a]
+            k_hi = np.minimum(rings.kappa_max[:, eb], rings.kappa_max[:, ec])
+            k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
+            k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
+            k_lo = k_lo + 1e-9 * scale
+            out[:, f, m] = root_kernel(
+                MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
+                EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
+                np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
+                np.ones(len(X), bool))
+    return out
+
+
+@_quiet
+def ring_merger_curvature_reference(X, R, theta=0.0,
+                                    rings: UnitRings | None = None) -> np.ndarray:
+    """(d) Ring merger, `ring_merger_curvature` in vectorised numpy: the original
+    implementation (fixed-length array passes of bisection and Illinois steps, the rings
+    inverted for the whole batch at every step; slow), kept as the oracle the compiled
+    version is tested against. Same arguments and result."""
     th = _check_theta(theta)
     X = np.asarray(X, float)
     R = np.asarray(R, float)
@@ -710,7 +782,51 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
     edge (k, f): angle(C_f - S_k, S_f - S_k) = omega_k + beta_k^(kf).
 
     Searched from the meniscus's (and the ring's) existence down to the unit's Haines
-    curvature (a); NaN where it does not happen before (a)."""
+    curvature (a); NaN where it does not happen before (a).
+
+    Compiled like `ring_merger_curvature` (the meniscus centre from the face's linear
+    construction, computed once per face); `meniscus_ring_curvature_reference` is the numpy
+    original (the test oracle)."""
+    from ._ring_kernels import MENISCUS_RING, root_kernel
+
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    rings = UnitRings(X, R, th) if rings is None else rings
+    E, UT, AT = rings.packed()
+    t = np.linspace(0.0, 1.0, 16)
+    c, sn = np.cos(th), np.sin(th)
+    out = np.full((len(X), 4, 3), np.nan)
+    ka = haines_curvature(X, R, th)
+    kf = _face_exists_kappa(X, R, th)
+    for f, face in enumerate(FACES):
+        S, Rf = X[:, list(face)], R[:, list(face)]
+        e1, e2, n, X0, X1, Y0, Y1, z0, z1, z2 = _face_linear(S, Rf, c)
+        sgn = np.where(_dot(X[:, f] - S[:, 0, :], n) >= 0, 1.0, -1.0)
+        lin = np.stack([X0, X1, Y0, Y1, z0, z1, z2, sgn], -1)
+        for m, k in enumerate(face):
+            e = EDGE_INDEX[frozenset((k, f))]
+            k_hi = np.minimum(kf[:, f], rings.kappa_max[:, e])
+            k_hi = k_hi * (1.0 - 1e-12)
+            ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > ka)
+            if not np.any(ok):
+                continue
+            P = np.concatenate([S[:, 0, :], e1, e2, n, lin, X[:, k], X[:, f],
+                                R[:, k, None], np.full((len(X), 2), (c, sn))], 1)
+            out[:, f, m] = root_kernel(
+                MENISCUS_RING, np.ascontiguousarray(P), E, UT, AT, e, e,
+                EDGES[e][0] == k, EDGES[e][0] == k, np.ascontiguousarray(1.0 / R[:, k]),
+                np.ascontiguousarray(np.where(ok, ka, 1.0)),
+                np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok)
+    return out
+
+
+@_quiet
+def meniscus_ring_curvature_reference(X, R, theta=0.0,
+                                      rings: UnitRings | None = None) -> np.ndarray:
+    """(c) Meniscus touches a ring, `meniscus_ring_curvature` in vectorised numpy: the
+    original implementation (slow), kept as the oracle the compiled version is tested
+    against. Same arguments and result."""
     th = _check_theta(theta)
     X = np.asarray(X, float)
     R = np.asarray(R, float)

@@ -1,0 +1,327 @@
+"""Compiled (numba) scalar kernels of the ring geometry: the same closed forms and the same
+root finders as the numpy code in `granpore.invasion.ring_geometry`, one scalar loop per
+element with early termination instead of array passes of fixed length (tests check they
+agree with the numpy reference). Compiled once and cached on disk (numba cache=True).
+
+Edge data of a ring family is passed packed: ``E[..., :]`` = (R1, R2, d, cos theta,
+sin theta, kappa_max, kappa_inf), with the tables ``UT`` (log r1) and ``AT``
+(asinh(kappa (R1 + R2))) of `ring_geometry._EdgeRings`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numba import njit
+
+NAN = np.nan
+HALF_PI = np.pi / 2
+# stopping rules of the Illinois steps (the numpy reference: 1e-14/1e-13 in log r1, 1e-12/1e-13
+# in asinh(kappa R), but it keeps stepping until every element of the batch has converged)
+TOL_U, FTOL_U = 2e-16, 0.0
+TOL_K, FTOL_K = 2e-16, 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sign(x):
+    if x > 0:
+        return 1.0
+    if x < 0:
+        return -1.0
+    if x == 0:
+        return 0.0
+    return NAN
+
+
+@njit(cache=True, error_model="numpy")
+def ring_state_scalar(R1, R2, d, r1, c, sn):
+    """(r2, kappa, beta1, beta2) of `ring_geometry.ring_state` for one ring."""
+    diff = (R1 - R2) * (R1 + R2 + 2.0 * r1 * c)
+    xc = (d * d + diff) / (2.0 * d)
+    qr = R1 * R1 + 2.0 * R1 * r1 * c - xc * xc
+    qsq = r1 * r1 + qr
+    q = math.sqrt(qsq) if qsq >= 0 else NAN
+    r2 = qr / (q + r1)
+    kappa = 1.0 / r1 - 1.0 / r2
+    om1 = math.atan2(r1 * sn, R1 + r1 * c)
+    om2 = math.atan2(r1 * sn, R2 + r1 * c)
+    beta1 = math.atan2(q, xc) - om1
+    beta2 = math.atan2(q, d - xc) - om2
+    return r2, kappa, beta1, beta2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _at_f(u, R1, R2, d, c, sn, sc, ks):
+    r2, k, _, _ = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    if not r2 > 0:
+        k = -np.inf
+    return math.asinh(k * sc) - ks
+
+
+@njit(cache=True, error_model="numpy")
+def ring_at_scalar(kappa, E, ut, at):
+    """(r1, beta1, beta2) of the ring at curvature kappa on one edge (`_EdgeRings.at` with
+    strict=False: NaN where kappa > kappa_max, kappa <= kappa_inf or kappa is NaN)."""
+    R1, R2, d, c, sn, kmax, kinf = E[0], E[1], E[2], E[3], E[4], E[5], E[6]
+    if math.isnan(kappa) or not kappa > kinf or kappa > kmax:
+        return NAN, NAN, NAN
+    sc = R1 + R2
+    ks = math.asinh(kappa * sc)
+    G = at.shape[0]
+    cnt = 0
+    for i in range(G):
+        if at[i] >= ks:
+            cnt += 1
+    j = min(max(cnt - 1, 0), G - 2)
+    a = ut[j]
+    b = ut[j + 1]
+    # Illinois, as ring_geometry._illinois (n=100, tol=1e-14, ftol=1e-13)
+    fa = _at_f(a, R1, R2, d, c, sn, sc, ks)
+    fb = _at_f(b, R1, R2, d, c, sn, sc, ks)
+    side = 0
+    hopeless = not (_sign(fa) * _sign(fb) < 0)
+    for _ in range(100):
+        den = fb - fa
+        x = b - fb * (b - a) / den if den != 0 else 0.5 * (a + b)
+        if not (math.isfinite(x) and x >= min(a, b) and x <= max(a, b)):
+            x = 0.5 * (a + b)
+        fx = _at_f(x, R1, R2, d, c, sn, sc, ks)
+        if _sign(fx) == _sign(fb):
+            if side == 1:
+                fa = 0.5 * fa
+            side = 1
+        else:
+            a, fa = b, fb
+            side = -1
+        b, fb = x, fx
+        if not hopeless and (abs(b - a) <= TOL_U * (1.0 + abs(b)) or abs(fx) <= FTOL_U):
+            break
+    r1 = math.exp(b)
+    _, _, beta1, beta2 = ring_state_scalar(R1, R2, d, r1, c, sn)
+    return r1, beta1, beta2
+
+
+MERGER, MENISCUS_RING = 0, 1   # the criterion a root kernel solves for
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
+    """The gap g(kappa), kappa = scale sinh(s), positive while the interfaces are apart,
+    with `_root_in_kappa`'s nan_to_num (NaN, +inf -> 1; -inf -> -1).
+
+    MERGER: p = (alpha,); g = alpha - beta_a^(ab) - beta_a^(ac) (rings on edges b, c).
+    MENISCUS_RING: p = (S0, e1, e2, n (3 each), X0, X1, Y0, Y1, z0, z1, z2, side sign,
+    X_k, X_f (3 each), R_k, cos theta, sin theta); g = angle(C - X_k, X_f - X_k) - omega_k
+    - beta_k^(kf) (the ring on edge b)."""
+    k = scale * math.sinh(s)
+    if mode == MERGER:
+        _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+        beta_b = b1 if first_b else b2
+        _, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
+        beta_c = c1 if first_c else c2
+        g = p[0] - beta_b - beta_c
+    else:
+        rho = 2.0 / k
+        X = p[12] + rho * p[13]
+        Y = p[14] + rho * p[15]
+        Z2 = p[16] + p[17] * rho + p[18] * rho * rho
+        Z = math.sqrt(Z2) if Z2 >= 0 else NAN
+        sZ = p[19] * Z
+        vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
+        vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
+        vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
+        wx = p[23] - p[20]
+        wy = p[24] - p[21]
+        wz = p[25] - p[22]
+        cx = vy * wz - vz * wy
+        cy = vz * wx - vx * wz
+        cz = vx * wy - vy * wx
+        ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
+        om = math.atan2(rho * p[28], p[26] + rho * p[27])
+        _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+        g = ang - om - (b1 if first_b else b2)
+    if math.isnan(g) or g == np.inf:
+        return 1.0
+    if g == -np.inf:
+        return -1.0
+    return g
+
+
+@njit(cache=True, error_model="numpy")
+def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi, t, ok):
+    """(M,) `ring_geometry._root_in_kappa` of the gap `_gap(mode, ...)` for M elements: the
+    first curvature below k_hi where the gap reaches 0 (scan of asinh(kappa/scale) at the
+    fractions t from the top, Illinois in the first cell with a sign change); k_hi where the
+    gap is <= 0 at k_hi, NaN where it stays positive down to k_lo or where not ok.
+    P (M, K) the per-element parameters of `_gap`; E (M, 6, 7), UT, AT (M, 6, G) the ring
+    families, eb, ec the edges of the rings, first_b / first_c whether the sphere is the
+    edge's first."""
+    M = scale.shape[0]
+    out = np.empty(M)
+    n_scan = t.shape[0]
+    for m in range(M):
+        if not ok[m]:
+            out[m] = NAN
+            continue
+        sc_ = scale[m]
+        p = P[m]
+        Eb, utb, atb = E[m, eb], UT[m, eb], AT[m, eb]
+        Ec, utc, atc = E[m, ec], UT[m, ec], AT[m, ec]
+        s_hi = math.asinh(k_hi[m] / sc_)
+        s_lo = math.asinh(k_lo[m] / sc_)
+        first = -1
+        for i in range(n_scan):
+            x = s_hi + (s_lo - s_hi) * t[i]
+            if _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c) <= 0:
+                first = i
+                break
+        if first < 0:
+            out[m] = NAN
+            continue
+        if first == 0:
+            out[m] = k_hi[m]
+            continue
+        a = s_hi + (s_lo - s_hi) * t[first - 1]
+        b = s_hi + (s_lo - s_hi) * t[first]
+        # Illinois, as ring_geometry._illinois (n=60), to full convergence
+        fa = _gap(mode, a, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        fb = _gap(mode, b, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        side = 0
+        hopeless = not (_sign(fa) * _sign(fb) < 0)
+        for _ in range(60):
+            den = fb - fa
+            x = b - fb * (b - a) / den if den != 0 else 0.5 * (a + b)
+            if not (math.isfinite(x) and x >= min(a, b) and x <= max(a, b)):
+                x = 0.5 * (a + b)
+            fx = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+            if _sign(fx) == _sign(fb):
+                if side == 1:
+                    fa = 0.5 * fa
+                side = 1
+            else:
+                a, fa = b, fb
+                side = -1
+            b, fb = x, fx
+            if not hopeless and (abs(b - a) <= TOL_K * (1.0 + abs(b)) or abs(fx) <= FTOL_K):
+                break
+        out[m] = sc_ * math.sinh(b)
+    return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _valid(R1, R2, d, u, c, sn, th):
+    """Whether log r1 = u is on the ring family: neck open, beta + theta < 90 degrees on
+    both spheres, finite curvature."""
+    r2, k, b1, b2 = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    return r2 > 0 and b1 + th < HALF_PI and b2 + th < HALF_PI and math.isfinite(k)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _kappa_valid(R1, R2, d, u, c, sn):
+    r2, k, _, _ = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    return k if r2 > 0 else -np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol):
+    """`ring_geometry._EdgeRings._scan` per edge: the first valid run of the log grid
+    log(r1 / (R1 + R2)) = g, its ends refined by 70 bisection steps, the largest curvature
+    by 90 golden-section steps (the counts of the numpy reference; a bisection stops early
+    once its midpoint no longer moves, which leaves its result unchanged). Returns log_lo,
+    log_hi (= u_end), kappa_max, kappa_inf, gapped (arrays of len(R1))."""
+    n = R1.shape[0]
+    G = g.shape[0]
+    log_lo = np.empty(n)
+    u_end_o = np.empty(n)
+    kmax_o = np.empty(n)
+    kinf_o = np.empty(n)
+    gapped_o = np.empty(n, np.bool_)
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    for e in range(n):
+        a1, a2, dd, t_, c_, s_ = R1[e], R2[e], d[e], th[e], c[e], sn[e]
+        s = a1 + a2
+        gapped = dd - s > contact_tol * s
+        ls = math.log(s)
+        i0 = -1
+        i1 = G - 1
+        j = 0
+        kbest = -np.inf
+        for i in range(G):
+            r2, k, b1, b2 = ring_state_scalar(a1, a2, dd, math.exp(ls + g[i]), c_, s_)
+            if r2 > 0 and b1 + t_ < HALF_PI and b2 + t_ < HALF_PI and math.isfinite(k):
+                if i0 < 0:
+                    i0 = i
+                if k > kbest:
+                    kbest = k
+                    j = i
+            elif i0 >= 0:
+                i1 = i - 1
+                break
+        anyok = i0 >= 0
+        if not anyok:
+            i0 = 0
+        # start of the run: bisection of "not valid" between U[i0-1] and U[i0]
+        u_first = ls + g[i0]
+        if i0 > 0:
+            lo = ls + g[i0 - 1]
+            hi = u_first
+            for _ in range(70):
+                mid = 0.5 * (lo + hi)
+                if mid == lo or mid == hi:      # no further step can change (lo, hi)
+                    break
+                if not _valid(a1, a2, dd, mid, c_, s_, t_):
+                    lo = mid
+                else:
+                    hi = mid
+            u_start = 0.5 * (lo + hi)
+        else:
+            u_start = u_first
+        u_last = ls + g[i1]
+        if i1 < G - 1:
+            lo = u_last
+            hi = ls + g[i1 + 1]
+            for _ in range(70):
+                mid = 0.5 * (lo + hi)
+                if mid == lo or mid == hi:      # no further step can change (lo, hi)
+                    break
+                if _valid(a1, a2, dd, mid, c_, s_, t_):
+                    lo = mid
+                else:
+                    hi = mid
+            u_end = 0.5 * (lo + hi)
+        else:
+            u_end = u_last
+        # golden section for the largest curvature around grid point j
+        lo = max(ls + g[max(j - 1, 0)], u_start)
+        hi = min(ls + g[min(j + 1, G - 1)], u_end)
+        x1 = hi - gr * (hi - lo)
+        x2 = lo + gr * (hi - lo)
+        f1 = _kappa_valid(a1, a2, dd, x1, c_, s_)
+        f2 = _kappa_valid(a1, a2, dd, x2, c_, s_)
+        for _ in range(90):
+            if f1 > f2:
+                hi = x2
+                xn = hi - gr * (hi - lo)
+                fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
+                x2, f2, x1, f1 = x1, f1, xn, fn
+            else:
+                lo = x1
+                xn = lo + gr * (hi - lo)
+                fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
+                x2, f2, x1, f1 = xn, fn, x2, f2
+        um = 0.5 * (lo + hi)
+        if gapped:
+            log_lo[e] = um
+        elif i0 > 0:
+            log_lo[e] = u_start
+        else:
+            log_lo[e] = math.log(1e-13 * s)
+        kmax = _kappa_valid(a1, a2, dd, um, c_, s_) if gapped else np.inf
+        _, kinf, _, _ = ring_state_scalar(a1, a2, dd, math.exp(u_end), c_, s_)
+        kmax_o[e] = kmax if anyok else -np.inf
+        kinf_o[e] = kinf if anyok else np.inf
+        u_end_o[e] = u_end
+        gapped_o[e] = gapped
+    return log_lo, u_end_o, kmax_o, kinf_o, gapped_o
