@@ -42,15 +42,14 @@ PoreSpy is an optional dependency: ``pip install "granpore[voxel]"``.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._numba import njit
 from .errors import GranporeError
+from .invasion.curve import CurveEnds
 from .packing.core import Packing
 
 __all__ = ["GAMMA_WATER", "VoxelCurve", "VoxelImage", "network_region", "pc_at_saturation",
@@ -263,7 +262,7 @@ def network_region(image: VoxelImage, network, packing: Packing, labels: bool = 
 
 # ----------------------------------------------------------------------- curves
 @dataclass(eq=False)
-class VoxelCurve:
+class VoxelCurve(CurveEnds):
     """One morphological process on a voxel image, in the form of granpore's `Curve`.
 
     Attributes
@@ -302,39 +301,6 @@ class VoxelCurve:
     trapped: np.ndarray
     stats: dict[str, Any] = field(default_factory=dict)
     saturation_box: np.ndarray | None = None
-
-    @property
-    def s_final(self) -> float:
-        return float(self.saturation[-1]) if self.saturation.size else self.s_initial
-
-    @property
-    def s_r(self) -> float:
-        """Residual water saturation: final S in drainage, initial S in imbibition."""
-        return self.s_final if self.direction == "drainage" else self.s_initial
-
-    @property
-    def s_max(self) -> float:
-        """Maximum water saturation: initial S in drainage, final S in imbibition."""
-        return self.s_initial if self.direction == "drainage" else self.s_final
-
-    def to_frame(self):
-        """pandas DataFrame with columns pc_pa, saturation (one row per level)."""
-        import pandas as pd
-
-        return pd.DataFrame({"pc_pa": self.pc, "saturation": self.saturation})
-
-    def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write pc_pa,saturation (atomically; full float precision), as `Curve.to_csv`."""
-        from ._atomic import atomic_path
-        from .invasion.curve import _csv_text
-
-        path = Path(path)
-        with atomic_path(path) as tmp:
-            tmp.write_text(_csv_text(self.pc, self.saturation))
-        return path
-
-    def __len__(self) -> int:
-        return int(self.pc.size)
 
 
 def _porespy():

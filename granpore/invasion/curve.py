@@ -18,6 +18,47 @@ from .conventions import Convention
 from .graph import Topology, labels
 
 
+class CurveEnds:
+    """What every Pc-S curve derives from its points (`Curve`, `granpore.voxel.VoxelCurve`):
+    the end saturations S_r and S_max, a DataFrame and the CSV file. Needs the attributes
+    pc [Pa], saturation [-], s_initial [-] and direction ("drainage" or "imbibition")."""
+
+    @property
+    def s_final(self) -> float:
+        """Saturation [-] at the last point (s_initial for a curve without points)."""
+        return float(self.saturation[-1]) if self.saturation.size else self.s_initial
+
+    @property
+    def s_r(self) -> float:
+        """Residual water saturation of this process: its final S in drainage, its initial S
+        in imbibition (0 for a primary imbibition, as the paper sets)."""
+        return self.s_final if self.direction == "drainage" else self.s_initial
+
+    @property
+    def s_max(self) -> float:
+        """Maximum water saturation: initial S in drainage (1 for a primary drainage), final S
+        in imbibition (1 - trapped air)."""
+        return self.s_initial if self.direction == "drainage" else self.s_final
+
+    def to_frame(self):
+        """pandas DataFrame with columns pc_pa, saturation (one row per point)."""
+        import pandas as pd
+
+        return pd.DataFrame({"pc_pa": self.pc, "saturation": self.saturation})
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """Write pc_pa,saturation (atomically; full float precision)."""
+        from .._atomic import atomic_path
+
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            tmp.write_text(_csv_text(self.pc, self.saturation))
+        return path
+
+    def __len__(self) -> int:
+        return int(self.pc.size)
+
+
 @dataclass(eq=False)
 class State:
     """Phase of every unit. trapped (derived from the phases; checked if given): units cut
@@ -33,7 +74,7 @@ class State:
 
 
 @dataclass(eq=False)
-class Curve:
+class Curve(CurveEnds):
     """One quasi-static process on one network.
 
     pc, saturation   event (or step-level) points [Pa], [-], in process order
@@ -85,22 +126,6 @@ class Curve:
         return Convention(**self.convention_spec)
 
     # ------------------------------------------------------------------ end points
-    @property
-    def s_final(self) -> float:
-        """Saturation [-] at the last point (s_initial for a curve without points)."""
-        return float(self.saturation[-1]) if self.saturation.size else self.s_initial
-
-    @property
-    def s_r(self) -> float:
-        """Residual water saturation of this process: its final S in drainage, its initial S
-        in imbibition (0 for a primary imbibition, as the paper sets)."""
-        return self.s_final if self.direction == "drainage" else self.s_initial
-
-    @property
-    def s_max(self) -> float:
-        """Maximum water saturation: initial S in drainage (1 for a primary drainage), final S
-        in imbibition (1 - trapped air)."""
-        return self.s_initial if self.direction == "drainage" else self.s_final
 
     # ------------------------------------------------------------------ states
     def final_state(self) -> State:
@@ -199,24 +224,6 @@ class Curve:
             kw.update(json.loads(str(z["_scalars_json"])))
         c = cls(**kw)
         return c if network is None else c.with_network(network)
-
-    def to_frame(self):
-        """pandas DataFrame with columns pc_pa, saturation (one row per point)."""
-        import pandas as pd
-
-        return pd.DataFrame({"pc_pa": self.pc, "saturation": self.saturation})
-
-    def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write pc_pa,saturation (atomically; full float precision)."""
-        from .._atomic import atomic_path
-
-        path = Path(path)
-        with atomic_path(path) as tmp:
-            tmp.write_text(_csv_text(self.pc, self.saturation))
-        return path
-
-    def __len__(self) -> int:
-        return int(self.pc.size)
 
 
 def _csv_text(pc: np.ndarray, saturation: np.ndarray) -> str:

@@ -704,6 +704,24 @@ def _root_in_kappa(g, k_lo, k_hi, scale, n_scan=16):
     return np.where(found & (first == 0), k_hi, out)
 
 
+def _merger_corners(X, R, rings):
+    """Each face corner of every unit with its two edge rings: (face f, corner m, the corner
+    sphere a and the other two b, cc, the apex angle alpha at a [rad], edge indices eb, ec,
+    the curvature scale 1/R_a [1/m] and the bracket (k_lo, k_hi) [1/m] in which both rings
+    exist): the common set-up of ring merger (d) and its numpy reference."""
+    for f, face in enumerate(FACES):
+        for m, a in enumerate(face):
+            b, cc = [v for v in face if v != a]
+            alpha = _angle(X[:, b] - X[:, a], X[:, cc] - X[:, a])
+            eb, ec = EDGE_INDEX[frozenset((a, b))], EDGE_INDEX[frozenset((a, cc))]
+            scale = 1.0 / R[:, a]
+            k_hi = np.minimum(rings.kappa_max[:, eb], rings.kappa_max[:, ec])
+            k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
+            k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
+            k_lo = k_lo + 1e-9 * scale
+            yield f, m, a, b, cc, alpha, eb, ec, scale, k_lo, k_hi
+
+
 @_quiet
 def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np.ndarray:
     """(d) Ring merger: (M, 4, 3) kappa [1/m] at which the rings on the two edges of face f
@@ -727,21 +745,12 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     E, UT, AT = rings.packed()
     t = np.linspace(0.0, 1.0, 16)
     out = np.full((len(X), 4, 3), np.nan)
-    for f, face in enumerate(FACES):
-        for m, a in enumerate(face):
-            b, cc = [v for v in face if v != a]
-            alpha = _angle(X[:, b] - X[:, a], X[:, cc] - X[:, a])
-            eb, ec = EDGE_INDEX[frozenset((a, b))], EDGE_INDEX[frozenset((a, cc))]
-            scale = 1.0 / R[:, a]
-            k_hi = np.minimum(rings.kappa_max[:, eb], rings.kappa_max[:, ec])
-            k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
-            k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
-            k_lo = k_lo + 1e-9 * scale
-            out[:, f, m] = root_kernel(
-                MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
-                EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
-                np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
-                np.ones(len(X), bool))
+    for f, m, a, _b, _cc, alpha, eb, ec, scale, k_lo, k_hi in _merger_corners(X, R, rings):
+        out[:, f, m] = root_kernel(
+            MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
+            EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
+            np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
+            np.ones(len(X), bool))
     return out
 
 
@@ -757,21 +766,12 @@ def ring_merger_curvature_reference(X, R, theta=0.0,
     R = np.asarray(R, float)
     rings = UnitRings(X, R, th) if rings is None else rings
     out = np.full((len(X), 4, 3), np.nan)
-    for f, face in enumerate(FACES):
-        for m, a in enumerate(face):
-            b, cc = [v for v in face if v != a]
-            alpha = _angle(X[:, b] - X[:, a], X[:, cc] - X[:, a])
-            eb, ec = EDGE_INDEX[frozenset((a, b))], EDGE_INDEX[frozenset((a, cc))]
-            scale = 1.0 / R[:, a]
-            k_hi = np.minimum(rings.kappa_max[:, eb], rings.kappa_max[:, ec])
-            k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
-            k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
-            k_lo = k_lo + 1e-9 * scale
+    for f, m, a, b, cc, alpha, _eb, _ec, scale, k_lo, k_hi in _merger_corners(X, R, rings):
 
-            def g(k, a=a, b=b, cc=cc, alpha=alpha):
-                return alpha - rings.beta(a, b, k) - rings.beta(a, cc, k)   # > 0 apart
+        def g(k, a=a, b=b, cc=cc, alpha=alpha):
+            return alpha - rings.beta(a, b, k) - rings.beta(a, cc, k)   # > 0 apart
 
-            out[:, f, m] = _root_in_kappa(g, k_lo, k_hi, scale)
+        out[:, f, m] = _root_in_kappa(g, k_lo, k_hi, scale)
     return out
 
 
