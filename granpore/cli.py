@@ -280,6 +280,8 @@ def cmd_run(args) -> int:
         scene = scene.replace(**angles)
     if args.merge is not None:
         scene = scene.replace(**{"network.merge": _merge_option(args.merge).label})
+    if args.cooperative is not None:
+        scene = scene.replace(**_cooperative_change(args))
     return _run_common(scene, args)
 
 
@@ -312,6 +314,7 @@ def cmd_curves(args) -> int:
     changes.update(_angle_changes(args))
     if args.merge is not None:
         changes["network.merge"] = _merge_option(args.merge).label
+    changes.update(_cooperative_change(args))
     if changes:
         scene = scene.replace(**changes)
     return _run_common(scene, args)
@@ -523,6 +526,28 @@ def _common(sp, out=True):
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
+def _cooperative_argument(sp):
+    """--cooperative MECHANISMS (granpore.invasion.cooperative)."""
+    sp.add_argument("--cooperative", metavar="MECHANISMS",
+                    help="cooperative imbibition: none, all, or a comma list of b (two "
+                         "menisci), c (meniscus meets a pendular ring), d (ring merger, "
+                         "snap-off); default: the preset's (all for grains)")
+
+
+def _cooperative_change(args) -> dict:
+    """{'invasion.cooperative': label} of a --cooperative option (UsageError if bad)."""
+    if getattr(args, "cooperative", None) is None:
+        return {}
+    from .invasion.cooperative import mechanisms_label, parse_mechanisms
+
+    try:
+        mech = parse_mechanisms(args.cooperative)
+    except ValueError as exc:
+        raise UsageError(f"--cooperative {args.cooperative}: "
+                         + str(exc).replace("cooperative: ", "", 1)) from None
+    return {"invasion.cooperative": mechanisms_label(mech)}
+
+
 def _merge_argument(sp):
     """--merge CRITERION[:CONSTANT] (granpore.network.merge)."""
     sp.add_argument("--merge", metavar="CRITERION[:CONSTANT]",
@@ -565,6 +590,7 @@ def _add_run(sub):
                     "theta into S (default: the file's, else the packing's void porosity)")
     _angle_arguments(sp)
     _merge_argument(sp)
+    _cooperative_argument(sp)
     _common(sp)
     sp.set_defaults(func=cmd_run)
 
@@ -575,7 +601,7 @@ def _add_curves(sub):
     sp.add_argument("packing")
     sp.add_argument("--scene", help="take invasion/fit settings from this scene")
     sp.add_argument("--process", help="comma-separated, e.g. primary_drainage,main_imbibition")
-    sp.add_argument("--preset", choices=["paper", "yade"])
+    sp.add_argument("--preset", choices=["paper", "yade", "grains"])
     sp.add_argument("--surface-tension", type=float, help="N/m (default 0.072)")
     sp.add_argument("--protocol", choices=["event", "steps", "sweeps"],
                     help="exact event curve (default), Pc steps, or the paper code's sweeps")
@@ -585,6 +611,7 @@ def _add_curves(sub):
     _angle_arguments(sp)
     sp.add_argument("--no-figure", action="store_true")
     _merge_argument(sp)
+    _cooperative_argument(sp)
     _common(sp)
     sp.set_defaults(func=cmd_curves)
 

@@ -232,7 +232,8 @@ def get_network(scene: Scene, packing, cache: StageCache):
 
 
 def merge_key(network_key: str, spec) -> str:
-    return stage_key("merge", network_key, **spec.key())
+    # layout 2: merged networks carry throat_units (older cached ones lack it)
+    return stage_key("merge", network_key, layout=2, **spec.key())
 
 
 def get_merged(scene: Scene, packing, network, cache: StageCache):
@@ -254,10 +255,12 @@ def get_merged(scene: Scene, packing, network, cache: StageCache):
     return net, len(cache.hits) > n_hits
 
 
-def get_curves(scene: Scene, network, cache: StageCache):
+def get_curves(scene: Scene, network, cache: StageCache, packing=None):
     """The scene's curves by process and whether they came from the cache (a cached run at
-    another surface tension is rescaled)."""
+    another surface tension is rescaled). Cooperative imbibition needs `packing` (its
+    sphere geometry)."""
     from .invasion import run_processes
+    from .scene import cooperative_mechanisms
 
     inv = scene.invasion
     gamma = inv["surface_tension"]
@@ -266,7 +269,8 @@ def get_curves(scene: Scene, network, cache: StageCache):
         return run_processes(network, _expanded(inv["processes"]), gamma=gamma,
                              preset=convention(scene), protocol=inv["protocol"],
                              pc_steps=inv["pc_steps"],
-                             sweeps=inv["sweeps"] if inv["protocol"] == "sweeps" else None)
+                             sweeps=inv["sweeps"] if inv["protocol"] == "sweeps" else None,
+                             cooperative=cooperative_mechanisms(scene), packing=packing)
 
     key = stage_keys(scene)["invasion"]
     n_hits = len(cache.hits)
@@ -452,7 +456,7 @@ def run_scene(scene: Scene | str | Path, out_dir: str | Path | None = None, *,
 
     t = time.perf_counter()
     say({"stage": "invasion"})
-    res.curves, res.cached["invasion"] = get_curves(scene, res.network, cache)
+    res.curves, res.cached["invasion"] = get_curves(scene, res.network, cache, res.packing)
     res.timings["invasion_s"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -81,6 +81,27 @@ def _merge_ok(v: str) -> bool:
     return True
 
 
+GRAINS_MERGE = "overlap:1"
+
+
+def _cooperative_ok(v: str) -> bool:
+    from .invasion.cooperative import parse_mechanisms
+
+    try:
+        parse_mechanisms(v, "paper")
+    except ValueError:
+        return False
+    return True
+
+
+def cooperative_mechanisms(scene: Scene) -> tuple[str, ...]:
+    """The cooperative mechanisms the scene's imbibition uses ("preset" resolved)."""
+    from .invasion.cooperative import parse_mechanisms
+
+    inv = scene.invasion
+    return parse_mechanisms(inv.get("cooperative", "preset"), inv["preset"])
+
+
 def merge_label(scene: Scene) -> str:
     """The scene's merge criterion in canonical form ("none", "throat:0.85", ...)."""
     from .network.merge import MergeSpec
@@ -197,8 +218,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "invasion": {
         "surface_tension": Key(F, 0.072, POS, "> 0", "gamma [N/m]"),
-        "preset": Key((str,), "paper", lambda v: v in ("paper", "yade"), "paper or yade",
-                      "entry-pressure conventions (see invasion.py)"),
+        "preset": Key((str,), "paper", lambda v: v in ("paper", "yade", "grains"),
+                      "paper, yade or grains",
+                      "entry-pressure conventions (granpore.invasion.conventions); grains "
+                      "also merges pores (overlap:1 unless [network] merge is set) and fills "
+                      "cooperatively"),
+        "cooperative": Key((str,), "preset", lambda v: _cooperative_ok(v),
+                           "preset, none, all, or a comma list of b, c, d",
+                           "cooperative imbibition (granpore.invasion.cooperative): b two "
+                           "menisci, c meniscus meets a pendular ring, d ring merger "
+                           "(snap-off); preset: none for paper and yade, all for grains"),
         "processes": Key((list,), ["primary_drainage", "main_imbibition"],
                          lambda v: len(v) > 0 and all(p in PROCESSES for p in v),
                          "a non-empty list of " + ", ".join(PROCESSES),
@@ -308,6 +337,9 @@ class Scene:
     def replace(self, **changes: Any) -> Scene:
         """A new validated scene with dotted keys changed: replace(**{'packing.porosity': 0.3})."""
         raw = copy.deepcopy(self.data)
+        if changes.get("invasion.preset") == "grains" and "network.merge" not in changes \
+                and raw["network"].get("merge", "none") == "none":
+            raw["network"].pop("merge", None)        # the grains preset's merge applies
         for dotted, value in changes.items():
             parts = dotted.split(".")
             node = raw
@@ -361,6 +393,12 @@ class Scene:
         for k in CONTACT_ANGLES:                  # zero angles: the hashes of before
             if d["material"].get(k) == 0:
                 d["material"].pop(k, None)
+        if "cooperative" in d["invasion"]:   # no cooperation: the hashes of before the key
+            from .invasion.cooperative import mechanisms_label, parse_mechanisms
+
+            mech = parse_mechanisms(d["invasion"].pop("cooperative"), d["invasion"]["preset"])
+            if mech:
+                d["invasion"]["cooperative"] = mechanisms_label(mech)
         if "merge" in d["network"]:      # unmerged scenes hash as before the key existed
             from .network.merge import MergeSpec
 
@@ -489,6 +527,8 @@ def from_dict(raw: dict[str, Any], path: str | Path | None = None) -> Scene:
         for part in sec.split("."):
             target = target.setdefault(part, {})
         _check_section(node, sec, target)
+    if out["invasion"]["preset"] == "grains" and "merge" not in (raw.get("network") or {}):
+        out["network"]["merge"] = GRAINS_MERGE      # the preset's merge unless the scene sets one
     _cross_checks(out, path)
     scene = Scene(out, path)
     scene.size_distribution()  # builds and checks the PSD (sieve files are read here)
@@ -539,6 +579,14 @@ def _cross_checks(d: dict[str, Any], path: Path | None) -> None:
     if kind == "normal" and p["min_radius"] >= p["mean"] + 3 * p["sd"]:
         raise SceneError(f"material.psd.min_radius: {p['min_radius']!r}, allowed below "
                          f"mean + 3 sd = {p['mean'] + 3 * p['sd']!r}")
+    from .invasion.cooperative import mechanisms_label, parse_mechanisms
+
+    mech = parse_mechanisms(d["invasion"]["cooperative"], d["invasion"]["preset"])
+    if mech and d["invasion"]["protocol"] != "event":
+        raise SceneError(f"invasion.cooperative: {mechanisms_label(mech)!r} (preset "
+                         f"{d['invasion']['preset']!r}) with protocol "
+                         f"{d['invasion']['protocol']!r}: cooperative filling runs the exact "
+                         "event protocol only (protocol = 'event', or cooperative = 'none')")
     inv = d["invasion"]["processes"]
     if len(set(inv)) != len(inv):
         raise SceneError(f"invasion.processes: {inv!r} lists a process twice")

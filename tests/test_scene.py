@@ -25,7 +25,7 @@ def test_example_scenes_load(name):
     ("material.psd.min_radius", -1e-6, "> 0"),
     ("material.youngs_modulus", "1e5", "> 0"),
     ("packing.pressure", float("inf"), "> 0"),
-    ("invasion.preset", "lbm", "paper or yade"),
+    ("invasion.preset", "lbm", "paper, yade or grains"),
     ("invasion.processes", ["drainage"], "primary_drainage"),
     ("seed", -1, "integer"),
 ])

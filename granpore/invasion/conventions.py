@@ -9,6 +9,12 @@ Capillary pressure Pc = P_air - P_water [Pa]; gamma the surface tension [N/m].
     imbibition  water fills air unit i through throat ij when Pc <= 2 gamma / max(r_i, r_ij),
                 r_i the inscribed sphere of unit i: a throat wider than the inscribed sphere (a
                 triangulation artefact splitting one pore) sets the threshold (paper Sect. 2.2).
+``grains`` (granular materials; see `cooperative` and the README's "Cooperative filling"):
+    drainage    Pc >= gamma / R_msp, the MS-P meniscus of the throat (the exact entry
+                curvature of a meniscus in a triangular window of spheres);
+    imbibition  the paper's body criterion 2 gamma / max(r_i, r_ij) plus cooperative filling
+                by pendular rings and snap-off (mechanisms b, c, d), on merged pores in a
+                scene (``[network] merge = "overlap:1"`` unless the scene sets it).
 ``yade`` (what Yade's TwoPhaseFlowEngine does; measured values in docs/method.md):
     drainage    Pc >= gamma / r_ij with the MS-P throat radius (network.throat_radius_msp);
     imbibition  Pc <= gamma / r_i (pore body only).
@@ -88,6 +94,7 @@ class Convention:
 PRESETS: dict[str, Convention] = {
     "paper": Convention("paper", 2.0, "inscribed", 2.0, "max"),
     "yade": Convention("yade", 1.0, "msp", 1.0, "pore"),
+    "grains": Convention("grains", 1.0, "msp", 2.0, "max"),
 }
 
 

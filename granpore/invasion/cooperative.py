@@ -1,14 +1,12 @@
 """Cooperative imbibition: pendular rings, meniscus merger and snap-off -- the specification.
 
-Status. This module is the specification the engine will implement. What is built and
-tested today is the geometry it needs (`granpore.invasion.ring_geometry`: rings in the
-toroidal approximation, their gap limit and volume, the face menisci and the critical
-curvatures (a)-(d) below, vectorised over all units). The event engine that applies these
-rules (thresholds that depend on the neighbours' phases, with exact trapping) is NOT built
-yet; nothing in the drainage/imbibition engines, the scene or the CLI uses this module, so
-every curve is today's curve. Work in progress: `cooperative_reference` is a naive oracle of
-these rules for primary imbibition (no ring water in S, no main imbibition), tested only
-against today's naive imbibition with every mechanism off.
+Layout. This module states the rules and holds the public pieces: `parse_mechanisms`,
+`cooperative_geometry` (the per-unit critical curvatures from `ring_geometry`, computed once
+per network and contact angle) and `CooperativeGeometry`. The event engine is
+`_coop_engine` (numba), driven by `cooperative_engine.cooperative_imbibition`, which
+``imbibition(..., cooperative=..., geometry=...)`` calls; `cooperative_reference` is its
+naive oracle (every threshold and both phases' clusters recomputed after every round).
+Every mechanism off dispatches to today's engine, so those curves are today's bit for bit.
 
 Notation. kappa = Pc / gamma [1/m] is the curvature the capillary pressure imposes (Pc =
 P_air - P_water); theta [rad] is the contact angle through the water (in imbibition the
@@ -23,7 +21,8 @@ Decision: on smooth spheres a ring is fed only through water it touches; there a
 films on dry grains and no condensation.
 
 * Primary imbibition (from dry). A ring exists on edge e at kappa iff (i) e is an edge of a
-  connected water body (a water unit, a bottom reservoir unit, or a filled throat) and (ii)
+  water body (a water unit or bottom reservoir unit, linked to the reservoir or not, or a
+  filled throat) and (ii)
   kappa <= kappa_max(e), the ring's existence limit. Its curvature is the reservoir's kappa
   (quasi-static). A ring wraps its edge, so it lies in every unit around e: water entering
   one unit puts rings on its 6 edges, and so into every unit sharing one of them -- this is
@@ -47,7 +46,9 @@ films on dry grains and no condensation.
   or overlapping edge (a contact's wedge never empties at finite Pc), and the gapped edges
   whose gap limit was never exceeded during the drainage (a ring on a gapped edge ruptures
   when kappa rises above kappa_max and does not re-form from films; it re-forms only when a
-  water body reaches the edge again, as in primary imbibition). These residual rings are
+  water body reaches the edge again, as in primary imbibition; the gap limit is taken at
+  the run's advancing angle, the drainage's largest Pc from the initial Curve or a State's
+  pc; with neither, only the contacts keep rings). These residual rings are
   held at the current kappa through the wetting films (the capillary-equilibrium limit of
   ring-based pore-scale models: over the equilibration times of measured curves, hours to
   days, film flow equalises the rings' pressure), so they grow as Pc falls and
@@ -61,15 +62,13 @@ films on dry grains and no condensation.
 
 2. Ring water in the saturation
 -------------------------------
-Decision: ring water counts in S (switchable, off = today). The toroidal volume V(e, kappa)
-of each existing ring is taken from the void of the units around its edge in proportion to
-their dihedral angles at e (exact for a toroid: a unit's two faces through e are planes
-through the ring's axis); the shares of a ring around an interior edge sum to V. Only air
-units count ring shares (a water unit already counts its whole void); a unit's ring water
-is capped at its void (the cap should never bind: (a), (c) or (d) act first). The caps of
-face menisci bulging into air units are not counted (as today). Reservoir units do not
-count (as today). Drainage then also ends with ring water in its drained units, so with the
-switch on the drainage curve's low-S end rises by the ring water of the contacts.
+Decision (specified, not built yet): ring water should count in S, switchable. The toroidal
+volume V(e, kappa) of each existing ring (`ring_geometry.ring_volume`,
+`ring_water_in_units`) would be taken from the void of the units around its edge in
+proportion to their dihedral angles at e (exact for a toroid: a unit's two faces through e
+are planes through the ring's axis), only from air units, capped at a unit's void. Today S
+counts whole units only (as every other curve): the pendular water of the contacts is left
+out, so S is low by that amount at the dry end and near the air-entry end.
 
 3. The filling criteria and what each fills
 -------------------------------------------
@@ -113,32 +112,39 @@ the air clusters are relabelled; a cluster cut off from the top reservoir is tra
 the rest of the process (incompressible, not dissolving: its volume stays air, 1 - S_max).
 Snap-off can therefore only add trapping; (a)-(c) remove it by filling units earlier.
 
-4. Engine (to be built)
------------------------
-Thresholds that depend on neighbours' phases enter one max-heap of unit events (fill by
-(a)-(c)) and throat events (close by (d)), keyed by kappa; lazy invalidation: an entry
-carries the version of its unit/throat and is dropped when popped stale; a phase change of
-a unit or throat re-pushes the thresholds of the units and throats sharing its edges and
-faces. The geometry is computed once per network and contact angle (the critical kappa of
-every criterion assumes its preconditions hold); the engine only decides which
-preconditions hold. Map throats to unit faces with `ring_geometry.throat_faces`, and give
-edges a global identity by (sphere ids, relative periodic shift).
-
-Trapping. The present engine's invasion-percolation run ignores the trapping it creates and
-repairs it by a reverse-time union-find (Sheppard et al. 1999): exact because a trapped
-defender unit, enclosed by the invader, changes nobody else's threshold. With cooperation
-that is no longer true: a unit that would have filled puts rings on its edges and water on
-its faces, raising its neighbours' thresholds, and snap-off cuts air paths. So the run must
-know trapping when each event happens: either forward (after each fill or throat closure,
-a bounded bidirectional search decides whether the air neighbours still reach the top
-reservoir; exact fall-back by relabelling) or the present engine's verify-and-restart loop
-(replay, find the first event whose unit was trapped, block it, restart from there). Either
-keeps the reverse-time union-find as the final exact check. A naive relabelling oracle (a
-new module beside `invasion/reference.py`) recomputes every threshold and every air cluster
-after each event; the two must agree on random small networks with every switch on, with
-ties resolved as today (equal thresholds form one level). Every switch off dispatches to
-today's engine, so the curves are today's bit for bit. Target O(N log N); within 2x today's
-imbibition time.
+4. Engine
+---------
+`_coop_engine` (numba), driven by `cooperative_engine.cooperative_imbibition`:
+* Candidates. Every threshold a pore or throat can have (body through each water face;
+  (c) per face corner; (b) per edge; (d) per face corner of a throat) enters one max-heap
+  once, when the change that makes it available happens: a pore filling (its edges get
+  rings, its faces become water faces once its water is connected), a throat closing, a
+  trapped-water cluster reconnecting. The geometry is computed once per network and contact
+  angle (`cooperative_geometry`: the critical kappa of every criterion assuming its
+  preconditions); the engine only decides which preconditions hold. Lazy invalidation: a
+  popped entry whose pore is water or trapped, or whose throat is closed or has water on a
+  side, is dropped (thresholds only become available, never change, so no decrease-key).
+* Levels, as today's engine: the largest available threshold p opens a level; every event
+  at exactly p is applied, also those that become available during the level; a pore fills
+  in the level if any of its candidates equals p; entries above p that appear during the
+  level (their Pc has passed) fire in the next level at the running minimum.
+* Trapping, forward. The reverse-time union-find of today's engine is exact only because a
+  trapped defender changes nobody's threshold; with cooperation a unit that would have
+  filled puts rings on its edges and water on its faces, so the run must know trapping when
+  each event happens. After every level an interleaved breadth-first search from the air
+  neighbours of what changed finds the air pieces cut off from the top reservoir (every
+  piece holds a seed, so the search stops when one unresolved piece is left; its cost is
+  the trapped pieces plus a few local steps per level). A trapped piece stays trapped.
+* Exactness is checked against the naive oracle `cooperative_reference` (every threshold
+  and both phases' clusters recomputed after every round) on random networks, unit and
+  merged, periodic and walled, primary and main imbibition, with every mechanism on and at
+  theta = 0 and 30 degrees: the same points, phases and trapped masks.
+* Every switch off dispatches to today's engine, so the curves are today's bit for bit;
+  the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
+* Cost (benchmarks/cooperative.py): the geometry tens of network builds (once per network
+  and angle; a merged network reuses its unit network's); the engine a few to ~20 times
+  today's imbibition (the forward trapping search per level and the candidate pushes),
+  not within the 2x that was the aim.
 
 References
 ----------
@@ -155,4 +161,246 @@ Blunt, M. J. (2017). Multiphase Flow in Permeable Media: A Pore-Scale Perspectiv
 Cambridge University Press (ch. 4: snap-off and cooperative pore filling I_n).
 """
 
-__all__: list[str] = []
+from dataclasses import dataclass, field  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ..network.core import NetworkError, PoreNetwork  # noqa: E402
+
+MECHANISMS = ("b", "c", "d")
+# the mechanisms each preset switches on ("preset" in the scene / API)
+PRESET_MECHANISMS = {"paper": (), "yade": (), "grains": MECHANISMS}
+
+__all__ = ["MECHANISMS", "PRESET_MECHANISMS", "CooperativeGeometry", "cooperative_geometry",
+           "mechanisms_label", "parse_mechanisms"]
+
+
+def parse_mechanisms(value, preset: str | None = None) -> tuple[str, ...]:
+    """The cooperative mechanisms named by `value`, in MECHANISMS order.
+
+    ``None``, ``"none"`` or ``""``: none (today's imbibition); ``"all"``: (b), (c), (d);
+    ``"c,d"`` or an iterable of letters: those; ``"preset"``: the preset's
+    (`PRESET_MECHANISMS`, needs `preset`). ValueError naming the value otherwise.
+    """
+    if value is None:
+        return ()
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == "preset":       # a custom Convention: none
+            return PRESET_MECHANISMS.get(getattr(preset, "name", preset), ())
+        if text in ("", "none"):
+            return ()
+        if text == "all":
+            return MECHANISMS
+        items = [x.strip() for x in text.split(",")]
+    else:
+        items = [str(x).strip().lower() for x in value]
+        if not items:
+            return ()
+    bad = [x for x in items if x not in MECHANISMS]
+    if bad or not items:
+        raise ValueError(f"cooperative: {value!r}, allowed 'none', 'all', 'preset' or a comma "
+                         "list of b (two menisci), c (meniscus meets ring), d (ring merger, "
+                         "snap-off)")
+    return tuple(m for m in MECHANISMS if m in items)
+
+
+def mechanisms_label(mech) -> str:
+    """Canonical text of a mechanism tuple: "none" or e.g. "b,c,d"."""
+    return ",".join(mech) if mech else "none"
+
+
+@dataclass(eq=False)
+class CooperativeGeometry:
+    """The sphere geometry cooperative imbibition needs on one network, at one contact angle.
+
+    Units are the tetrahedra of the unit network (a merged network's ``unit_pore`` groups them
+    into its pores); edges are sphere pairs with a global id (sphere ids and their relative
+    periodic image), so a ring is one object shared by every unit around its edge.
+
+    theta_deg         advancing contact angle [degrees] the criteria were computed at
+    unit_pore (U,)    pore of each unit
+    edge_id (U, 6)    global edge id of each unit edge (``ring_geometry.EDGES`` order)
+    edge_kappa_max (E,) gap limit kappa_max [1/m] of the ring on each edge (+inf touching)
+    unit_throat (U, 4) throat at each unit face (FACES order), -1 none (hull, wall, inside a
+                      merged pore)
+    throat_unit, throat_face (T,) the unit and its face whose geometry each throat uses
+    kb (U, 6), kc (U, 4, 3), kd (U, 4, 3)  critical kappa [1/m] of criteria (b), (c), (d)
+                      (`ring_geometry`; NaN where the criterion does not occur)
+    timings           seconds per part
+    """
+
+    theta_deg: float
+    mechanisms: tuple[str, ...]
+    n_pores: int
+    n_throats: int
+    unit_pore: np.ndarray
+    edge_id: np.ndarray
+    edge_kappa_max: np.ndarray
+    unit_throat: np.ndarray
+    throat_unit: np.ndarray
+    throat_face: np.ndarray
+    kb: np.ndarray
+    kc: np.ndarray
+    kd: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+    def check(self, network: PoreNetwork, theta_deg: float, mech) -> None:
+        """NetworkError/ValueError if this geometry was not computed for `network`, the
+        contact angle `theta_deg` and (at least) the mechanisms `mech`."""
+        if (self.n_pores, self.n_throats) != (network.n_pores, network.n_throats):
+            raise NetworkError(f"geometry: computed for {self.n_pores} pores / "
+                               f"{self.n_throats} throats, the network has "
+                               f"{network.n_pores} / {network.n_throats}")
+        if self.theta_deg != theta_deg:
+            raise ValueError(f"geometry: computed at advancing angle {self.theta_deg} deg, "
+                             f"the imbibition runs at {theta_deg} deg")
+        missing = [m for m in mech if m not in self.mechanisms]
+        if missing:
+            raise ValueError(f"geometry: has no criterion {', '.join(missing)} (computed for "
+                             f"{mechanisms_label(self.mechanisms)})")
+
+
+def unit_edge_ids(spheres: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, int]:
+    """(U, 6) global id of every unit edge and the number of edges: the sphere pair and its
+    relative periodic image identify an edge; an edge with a wall vertex (negative id) is
+    its unit's own. Vectorised (one np.unique)."""
+    from .ring_geometry import EDGES
+
+    spheres = np.asarray(spheres, np.int64)
+    shift = np.asarray(shift, np.int64)
+    u = spheres.shape[0]
+    a = np.array([e[0] for e in EDGES])
+    b = np.array([e[1] for e in EDGES])
+    i, j = spheres[:, a], spheres[:, b]                       # (U, 6)
+    rel = shift[:, b] - shift[:, a]                           # (U, 6, 3)
+    # canonical orientation: smaller id first; equal ids (two images): the larger shift first
+    flip = (i > j) | ((i == j) & _lex_less(rel))
+    lo, hi = np.where(flip, j, i), np.where(flip, i, j)
+    rel = np.where(flip[..., None], -rel, rel)
+    wall = (i < 0) | (j < 0)
+    own = -1 - np.arange(u * 6, dtype=np.int64).reshape(u, 6)
+    lo = np.where(wall, own, lo)
+    hi = np.where(wall, 0, hi)
+    rel = np.where(wall[..., None], 0, rel)
+    keys = np.concatenate([lo[..., None], hi[..., None], rel], axis=2).reshape(-1, 5)
+    if not keys.size:
+        return np.zeros((0, 6), np.int64), 0
+    uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+    return inv.reshape(u, 6).astype(np.int64), int(uniq.shape[0])
+
+
+def _lex_less(rel: np.ndarray) -> np.ndarray:
+    """rel < -rel lexicographically over the last axis (so each pair picks one sign)."""
+    neg = -rel
+    out = np.zeros(rel.shape[:-1], bool)
+    decided = np.zeros(rel.shape[:-1], bool)
+    for k in range(rel.shape[-1]):
+        lt, gt = rel[..., k] < neg[..., k], rel[..., k] > neg[..., k]
+        out |= ~decided & lt
+        decided |= lt | gt
+    return out
+
+
+def _units(network: PoreNetwork) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(unit spheres (U,4), unit shifts (U,4,3), unit_pore (U,), throat_units (T,2))."""
+    if network.merged:
+        if network.throat_units is None or network.unit_shift is None:
+            raise NetworkError("merged network without throat_units/unit_shift (saved by an "
+                               "older granpore): merge its unit network again")
+        return (network.unit_spheres, network.unit_shift, network.unit_pore,
+                network.throat_units)
+    return (network.pore_spheres, network.require("pore_shift"),
+            np.arange(network.n_pores, dtype=np.int64), network.throat_pores)
+
+
+def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: float = 0.0,
+                         mechanisms="all",
+                         unit_geometry: CooperativeGeometry | None = None
+                         ) -> CooperativeGeometry:
+    """Compute the geometry of cooperative imbibition for `network` (unit or merged).
+
+    Parameters
+    ----------
+    network : PoreNetwork
+        Built from `packing` (``build_network``), merged or not (``merge_pores``).
+    packing : Packing
+        The sphere packing (centres [m], radii [m], box).
+    advancing_angle_deg : float
+        Advancing contact angle theta_a [degrees], 0 <= theta_a < 90.
+    mechanisms : str or iterable
+        The criteria to compute (`parse_mechanisms`; the ring families are computed for
+        (c) and (d)).
+    unit_geometry : CooperativeGeometry, optional
+        The geometry of the same units at the same angle (e.g. of the unit network this
+        merged network was merged from): its per-unit criteria are reused and only the
+        throat-face maps are built (milliseconds instead of the ring geometry).
+
+    Returns
+    -------
+    CooperativeGeometry
+        Criteria (b)-(d) per unit, edge ids and gap limits, the throat-face maps.
+
+    Notes
+    -----
+    The cost is that of `ring_geometry` (about 10 ms per unit on one core at 4000
+    spheres: tens of network builds); it is computed once per network and angle and reused
+    by every imbibition run on it.
+    """
+    import time
+
+    from . import ring_geometry as rg
+    from .contact_angle import check_angle
+
+    theta_deg = check_angle("advancing_angle_deg", advancing_angle_deg)
+    mech = parse_mechanisms(mechanisms)
+    th = float(np.radians(theta_deg))
+    t0 = time.perf_counter()
+    spheres, shift, unit_pore, tunits = _units(network)
+    X, R, _ = rg.unit_sphere_positions(spheres, shift, packing)
+    tf = rg.match_throat_faces(spheres, tunits, network.throat_spheres)
+    eid, n_edges = unit_edge_ids(spheres, shift)
+    u = spheres.shape[0]
+    side = np.where(tf[:, 0] >= 0, 0, 1)
+    rows = np.arange(tf.shape[0])
+    throat_unit = np.where(tf[rows, side] >= 0, tunits[rows, side], -1)
+    throat_face = tf[rows, side]
+    unit_throat = np.full((u, 4), -1, np.int64)
+    for s in (0, 1):
+        ok = tf[:, s] >= 0
+        unit_throat[tunits[ok, s], tf[ok, s]] = np.flatnonzero(ok)
+    timings = {"topology_s": time.perf_counter() - t0}
+    if unit_geometry is not None:
+        ug = unit_geometry
+        if ug.edge_id.shape != eid.shape or not np.array_equal(ug.edge_id, eid) \
+                or ug.theta_deg != theta_deg or not set(mech) <= set(ug.mechanisms):
+            raise ValueError("unit_geometry: computed for other units, another angle or "
+                             "fewer mechanisms than asked")
+        return CooperativeGeometry(theta_deg, mech, network.n_pores, network.n_throats,
+                                   np.ascontiguousarray(unit_pore, np.int64), eid,
+                                   ug.edge_kappa_max, unit_throat,
+                                   throat_unit.astype(np.int64), throat_face.astype(np.int64),
+                                   ug.kb, ug.kc, ug.kd, {**timings, "reused": True})
+    t = time.perf_counter()
+    rings = rg.UnitRings(X, R, th) if {"c", "d"} & set(mech) else None
+    kmax = np.full(n_edges, np.inf)
+    if rings is not None:
+        km = np.where(np.isnan(rings.kappa_max), -np.inf, rings.kappa_max)
+        kmax[:] = -np.inf
+        np.maximum.at(kmax, eid.ravel(), km.ravel())
+    timings["rings_s"] = time.perf_counter() - t
+    nan3 = np.full((u, 4, 3), np.nan)
+    parts = {}
+    for name, fun, empty in (("b", lambda: rg.meniscus_meniscus_curvature(X, R, th),
+                              np.full((u, 6), np.nan)),
+                             ("c", lambda: rg.meniscus_ring_curvature(X, R, th, rings), nan3),
+                             ("d", lambda: rg.ring_merger_curvature(X, R, th, rings), nan3)):
+        t = time.perf_counter()
+        parts[name] = np.ascontiguousarray(fun() if name in mech else empty, np.float64)
+        timings[f"{name}_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t0
+    return CooperativeGeometry(theta_deg, mech, network.n_pores, network.n_throats,
+                               np.ascontiguousarray(unit_pore, np.int64), eid, kmax,
+                               unit_throat, throat_unit.astype(np.int64),
+                               throat_face.astype(np.int64), parts["b"], parts["c"],
+                               parts["d"], timings)

@@ -89,6 +89,8 @@ class Curve(CurveEnds):
                      interface_pc (M,) the Pc at which each was set (+-inf: carried in, NaN:
                      none)
     convention_spec  the Convention's fields (plain dict; `.convention` rebuilds it)
+    throat_water     (T,) throats closed by water between two air pores (snap-off, ring
+                     merger) in cooperative imbibition; None otherwise
     Every field is an array or JSON-able, so ``Curve(**fields)`` rebuilds a saved curve; the
     network graph (needed by `state_at` only) is passed as ``graph`` and not a field.
     """
@@ -113,6 +115,7 @@ class Curve(CurveEnds):
     stats: dict[str, Any] = field(default_factory=dict)
     interface: np.ndarray | None = None
     interface_pc: np.ndarray | None = None
+    throat_water: np.ndarray | None = None
     graph: InitVar[tuple[Topology, np.ndarray] | None] = None
 
     def __post_init__(self, graph) -> None:

@@ -88,7 +88,8 @@ def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Conven
 def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
                preset: str | Convention = "paper", initial: Curve | State | None = None,
                pc=None, name: str | None = None, protocol: str | None = None,
-               sweeps=None, advancing_angle_deg: float | None = None) -> Curve:
+               sweeps=None, advancing_angle_deg: float | None = None,
+               cooperative="preset", geometry=None, packing=None) -> Curve:
     """Water invades from the bottom reservoir as Pc falls.
 
     Parameters are those of `drainage` (initial None: S = 0), except:
@@ -98,14 +99,57 @@ def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
         every imbibition criterion c_i gamma / R becomes c_i gamma cos(theta_a) / R. None:
         the convention's (0 for the presets). See `contact_angle` (the tube rule ignores
         the wall slope, which in sphere pores makes filling harder than cos(theta_a) says).
+    cooperative : str or iterable, default "preset"
+        Cooperative filling mechanisms (`granpore.invasion.cooperative`): "none", "all", a
+        comma list of "b" (two menisci), "c" (meniscus meets a pendular ring), "d" (ring
+        merger: snap-off), or "preset" (none for paper and yade, all for grains). Any on:
+        exact event curve only; needs `geometry` or `packing`.
+    geometry : CooperativeGeometry, optional
+        `cooperative_geometry(network, packing, ...)` at this advancing angle (reuse it
+        across runs: it costs tens of network builds).
+    packing : Packing, optional
+        The packing the network was built from (to compute `geometry` when not given).
 
     Returns
     -------
     Curve
-        The imbibition curve.
+        The imbibition curve (cooperative runs: ``throat_water`` and mechanism counts in
+        ``stats``).
     """
     conv = _with_angles(preset, None, advancing_angle_deg)
+    from .cooperative import parse_mechanisms
+
+    mech = parse_mechanisms(cooperative, conv)
+    if mech:
+        return _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech,
+                                geometry, packing)
     return _run(network, "imbibition", gamma, conv, initial, pc, name, protocol, sweeps)
+
+
+def _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech, geometry,
+                     packing) -> Curve:
+    """Checked arguments, the geometry, the start state and its rings, then the engine."""
+    from .cooperative import cooperative_geometry
+    from .cooperative_engine import cooperative_imbibition, residual_rings
+
+    if not isinstance(network, PoreNetwork):
+        raise ValueError(f"network: {type(network).__name__}, allowed a PoreNetwork")
+    gamma = _check_gamma(gamma)
+    if pc is not None or protocol not in (None, "event"):
+        raise ValueError(f"cooperative: {','.join(mech)!r} with protocol {protocol!r}: "
+                         "cooperative filling runs the exact event protocol only (pc=None)")
+    if geometry is None:
+        if packing is None:
+            raise ValueError(f"cooperative: {','.join(mech)!r} needs the sphere geometry: "
+                             "pass packing= (the packing the network was built from) or "
+                             "geometry=cooperative_geometry(network, packing), or "
+                             "cooperative='none'")
+        geometry = cooperative_geometry(network, packing, mechanisms=mech,
+                                        advancing_angle_deg=conv.advancing_angle_deg)
+    water0, pc_start, src = _initial(network, "imbibition", initial)
+    wet0 = residual_rings(geometry, initial, gamma)
+    return cooperative_imbibition(network, geometry, mech, conv, gamma, water0, pc_start,
+                                  wet0, name or _name("imbibition", initial, src))
 
 
 def _with_angles(preset, receding, advancing) -> Convention:
@@ -154,7 +198,8 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
                   preset: str | Convention = "paper", pc_steps=None, protocol: str = "event",
                   include_parents: bool = False, sweeps=None,
                   receding_angle_deg: float | None = None,
-                  advancing_angle_deg: float | None = None) -> dict[str, Curve]:
+                  advancing_angle_deg: float | None = None, cooperative="preset",
+                  geometry=None, packing=None) -> dict[str, Curve]:
     """Run the asked processes, chaining main curves from the primary of the other kind.
 
     main_drainage starts from the end of primary_imbibition, main_imbibition from the end of
@@ -171,8 +216,14 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
         drainage, theta_a for every imbibition (see `drainage`, `imbibition` and the
         `contact_angle` module). None: the convention's (0 for the presets, which gives the
         zero-angle curves bit for bit).
+    cooperative, geometry, packing
+        Cooperative filling of every imbibition (see `imbibition`); the geometry is
+        computed once (from `packing`) and shared by the imbibition processes.
     """
     conv = _with_angles(preset, receding_angle_deg, advancing_angle_deg)
+    from .cooperative import cooperative_geometry, parse_mechanisms
+
+    mech = parse_mechanisms(cooperative, conv)
     procs = list(processes) if not isinstance(processes, str) else [processes]
     if not procs or any(p not in PROCESSES for p in procs):
         raise ValueError(f"processes: {procs!r}, allowed a non-empty list of "
@@ -184,7 +235,15 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
         need.add("primary_imbibition")
     if "main_imbibition" in need:
         need.add("primary_drainage")
+    if mech and protocol != "event":
+        raise ValueError(f"cooperative: {','.join(mech)!r} with protocol {protocol!r}: "
+                         "cooperative filling runs the exact event protocol only")
+    if mech and geometry is None and packing is not None and need & {
+            "primary_imbibition", "main_imbibition"}:
+        geometry = cooperative_geometry(network, packing, mechanisms=mech,
+                                        advancing_angle_deg=conv.advancing_angle_deg)
     kw = dict(gamma=gamma, preset=conv)
+    ikw = dict(cooperative=mech, geometry=geometry, packing=packing)
     pkw = {} if protocol != "sweeps" else dict(protocol="sweeps", sweeps=sweeps)
     event: dict[str, Curve] = {}
     out: dict[str, Curve] = {}
@@ -195,7 +254,8 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
         parent = {"main_imbibition": "primary_drainage",
                   "main_drainage": "primary_imbibition"}.get(p)
         if protocol == "event":
-            out[p] = fn(network, initial=out.get(parent), name=p, **kw)
+            extra = ikw if fn is imbibition else {}
+            out[p] = fn(network, initial=out.get(parent), name=p, **kw, **extra)
             continue
         if pc_steps is None or isinstance(pc_steps, int | np.integer):
             event[p] = fn(network, initial=event.get(parent), name=p, **kw)

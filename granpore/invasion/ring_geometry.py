@@ -915,8 +915,13 @@ def unit_spheres(network, packing) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sphere centres X (M, 4, 3) [m] and radii R (M, 4) [m] of every unit, periodic images
     placed by network.pore_shift, and a (M,) mask of units without a wall vertex (wall
     units get NaN rows)."""
-    ids = network.pore_spheres
-    shift = network.require("pore_shift")
+    return unit_sphere_positions(network.pore_spheres, network.require("pore_shift"), packing)
+
+
+def unit_sphere_positions(ids, shift, packing) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`unit_spheres` for explicit unit rows: sphere ids (U, 4) (negative: wall) and their
+    periodic images (U, 4, 3) (e.g. a merged network's unit_spheres / unit_shift)."""
+    ids = np.asarray(ids, np.int64)
     pk = packing.wrapped() if any(packing.periodic) else packing
     if ids.size and ids.max() >= pk.n:
         raise ValueError(f"packing: {pk.n} spheres, but the network uses sphere id "
@@ -944,11 +949,19 @@ def throat_faces(network) -> np.ndarray:
     """(T, 2) local face index (FACES order) of each throat in each of its two units, found
     by matching sphere ids; -1 where the unit has no face with exactly those ids (a wall
     throat of a walled unit, or a unit holding two images of one sphere)."""
-    tp = network.throat_pores
-    ts = np.sort(network.throat_spheres, axis=1)
+    return match_throat_faces(network.pore_spheres, network.throat_pores,
+                              network.throat_spheres)
+
+
+def match_throat_faces(unit_spheres, throat_units, throat_spheres) -> np.ndarray:
+    """`throat_faces` for explicit rows: the units (U, 4) sphere ids, the unit on each side
+    of each throat (T, 2) and the throats' sphere ids (T, 3)."""
+    unit_spheres = np.asarray(unit_spheres, np.int64)
+    tp = np.asarray(throat_units, np.int64)
+    ts = np.sort(np.asarray(throat_spheres, np.int64), axis=1)
     out = np.full(tp.shape, -1, np.int64)
     for side in range(2):
-        ids = network.pore_spheres[tp[:, side]]
+        ids = unit_spheres[tp[:, side]]
         for f, face in enumerate(FACES):
             fs = np.sort(ids[:, list(face)], axis=1)
             hit = np.all(fs == ts, axis=1) & (out[:, side] < 0)

@@ -96,6 +96,10 @@ class PoreNetwork:
         merged pore_spheres row of a pore is that of its representative unit.
     unit_shift : ndarray, (U, 4, 3) int8, optional
         Merged networks only: the unit network's pore_shift.
+    throat_units : ndarray, (T, 2) int64, optional
+        Merged networks only: the unit on each side of each throat (the unit network's
+        throat_pores row the throat was kept from), so that a throat maps to one face of one
+        unit on each side (cooperative imbibition needs the face geometry).
     metadata : dict
         Counts, porosities (network, nominal, void), the volume model's checks, the
         skin, stage timings [s] and the box (JSON-serialisable).
@@ -127,11 +131,12 @@ class PoreNetwork:
     unit_pore: np.ndarray | None = None
     unit_spheres: np.ndarray | None = None
     unit_shift: np.ndarray | None = None
+    throat_units: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         ints = {"pore_spheres", "throat_pores", "throat_spheres", "hidden_spheres", "unit_pore",
-                "unit_spheres"}
+                "unit_spheres", "throat_units"}
         bools = {"pore_internal", "pore_top", "pore_bottom", "pore_isolated"}
         for f in fields(self):
             if f.name == "metadata":

@@ -62,7 +62,8 @@ pore_spheres / pore_shift / pore_centre of a merged pore are those of its repres
 (the member with the largest r_i, ties to the lowest unit index), pore_centre moved to the
 volume-weighted centre of its units (minimum image); the unit network's pore_spheres and
 pore_shift are kept as ``unit_spheres`` / ``unit_shift`` for the VTK export (one cell per
-unit, tagged with its pore).
+unit, tagged with its pore), and ``throat_units`` names the unit on each side of every kept
+throat (the face geometry of cooperative imbibition).
 
 Units: metres, m^3. Vectorised: the candidate scores are numpy; the capped union-find is one
 compiled pass over the accepted throats in score order (O(T log T) for the sort).
@@ -417,7 +418,7 @@ def _assemble(net: PoreNetwork, labels: np.ndarray, n: int, spec: MergeSpec, cou
         throat_area=sub(net.throat_area),
         pore_shift=None if net.pore_shift is None else net.pore_shift[rep],
         hidden_spheres=net.hidden_spheres, unit_pore=labels, unit_spheres=net.pore_spheres,
-        unit_shift=net.pore_shift, metadata=meta)
+        unit_shift=net.pore_shift, throat_units=net.throat_pores[tk], metadata=meta)
 
 
 def _volume_centres(net: PoreNetwork, labels, rep, n) -> np.ndarray:

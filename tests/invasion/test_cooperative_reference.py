@@ -1,13 +1,13 @@
-"""The naive cooperative-imbibition oracle (work in progress: no fast engine yet): with no
-mechanism it is today's naive imbibition bit for bit; with mechanisms on it keeps the
-invariants of a quasi-static imbibition."""
+"""The naive cooperative-imbibition oracle: with no mechanism it is today's naive imbibition
+bit for bit; with mechanisms on it keeps the invariants of a quasi-static imbibition (the
+fast engine is compared with it in test_cooperative_engine.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from granpore.invasion import imbibition
+from granpore.invasion import cooperative_geometry, imbibition
 from granpore.invasion.cooperative_reference import naive_cooperative_imbibition
 from granpore.invasion.reference import naive
 from granpore.network import build_network
@@ -17,13 +17,14 @@ from granpore.network.testing import random_packing
 @pytest.fixture(scope="module")
 def small():
     pk = random_packing(40, porosity=0.42, mean_radius=1e-4, seed=5)
-    return pk, build_network(pk)
+    net = build_network(pk)
+    return pk, net, cooperative_geometry(net, pk, advancing_angle_deg=0.0)
 
 
 def test_switches_off_is_todays_imbibition_bit_for_bit(small):
-    pk, net = small
+    pk, net, g = small
     ref = naive(net, "imbibition")
-    out = naive_cooperative_imbibition(net, pk, mechanisms=())
+    out = naive_cooperative_imbibition(net, g, mechanisms=())
     assert np.array_equal(out["pc"], ref["pc"])
     assert np.array_equal(out["saturation"], ref["saturation"])
     assert np.array_equal(out["water"], ref["water"])
@@ -36,9 +37,10 @@ def test_switches_off_is_todays_imbibition_bit_for_bit(small):
                                   pytest.param(("b", "c"), marks=pytest.mark.slow),
                                   pytest.param(("b", "c", "d"), marks=pytest.mark.slow)])
 def test_cooperative_runs_keep_invariants(small, mech):
-    pk, net = small
-    off = naive_cooperative_imbibition(net, pk, mechanisms=(), theta=0.3)
-    on = naive_cooperative_imbibition(net, pk, mechanisms=mech, theta=0.3)
+    pk, net, _ = small
+    g = cooperative_geometry(net, pk, advancing_angle_deg=17.0)
+    off = naive_cooperative_imbibition(net, g, mechanisms=(), advancing_angle_deg=17.0)
+    on = naive_cooperative_imbibition(net, g, mechanisms=mech, advancing_angle_deg=17.0)
     assert np.all(np.diff(on["pc"]) <= 0) and np.all(np.diff(on["saturation"]) >= 0)
     assert not np.any(on["water"] & on["trapped_air"])
     assert on["pc"][0] >= off["pc"][0]               # cooperation can only start earlier

@@ -1,0 +1,682 @@
+"""Numba kernel of cooperative imbibition: an event heap with lazy invalidation and a
+forward trapping search (rules in `granpore.invasion.cooperative`).
+
+Terms. Pores p (units, or merged groups of units), throats t, units u (tetrahedra: the
+geometry of the mechanisms is per unit), edges e (global ids of sphere pairs). kappa =
+Pc / gamma [1/m]. A pore's candidates are the critical kappa of every enabled criterion whose
+preconditions hold (body through each water face; (c) meniscus-ring per face corner; (b) two
+menisci per edge); a throat's are its ring-merger corners (d). Preconditions only become true
+as water spreads, so each candidate enters the heap once, when the change that makes it
+available happens (the pores and throats around the edges and faces that changed are
+re-examined); a popped entry is dropped when its pore is no longer air or is trapped, or its
+throat is filled or has water on a side (lazy invalidation, no decrease-key). A pore fills
+at its first valid entry, i.e. at its largest available candidate, and within a level by
+any candidate equal to the level (as today's engine does with its per-throat thresholds).
+
+Levels. The largest valid threshold p opens a level; every event at exactly p is applied,
+also those that become available during the level (closure at p); entries above p that
+appear during the level wait for the next one (their Pc has passed: they fire at once, at
+the running minimum). Eligibility of the air (trapping) is frozen for the level, and a
+throat's snap-off needs both its pores air at the level's start: the naive oracle
+`cooperative_reference` applies the same rule round by round.
+
+Trapping. After each level, an interleaved search from the air neighbours of what changed
+(pores filled, throats closed) finds every air piece cut off from the top reservoir: each
+seed grows a breadth-first search, one node per seed per round; searches that meet merge;
+a search that runs out of nodes without reaching the top is a trapped piece; the search
+stops when at most one unresolved piece is left (every piece holds a seed, so the last one
+holds the top reservoir), or, once some search reached the top, when every other piece is
+resolved. Cost: the trapped pieces plus a few local steps per event, so the run is
+O(N log N) in practice (the heap).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._numba import njit
+
+FACES = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], dtype=np.int64)
+EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
+EIDX = np.full((4, 4), -1, dtype=np.int64)
+for _n, (_a, _b) in enumerate(EDGES):
+    EIDX[_a, _b] = EIDX[_b, _a] = _n
+EFACES = np.array([[f for f in range(4) if f not in e] for e in EDGES], dtype=np.int64)
+POS = np.full((4, 4), -1, dtype=np.int64)          # POS[f, k]: index of vertex k in FACES[f]
+for _f in range(4):
+    for _i in range(3):
+        POS[_f, FACES[_f, _i]] = _i
+
+BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
+
+
+@njit(cache=True, inline="always")
+def _heap_push(hk, hv, n, k, v):
+    """Push (key k, item v) on the binary min-heap (hk, hv); grows the arrays when full."""
+    if n == hk.size:
+        nk = np.empty(2 * hk.size, np.float64)
+        nv = np.empty(2 * hv.size, np.int64)
+        nk[:n] = hk[:n]
+        nv[:n] = hv[:n]
+        hk, hv = nk, nv
+    i = n
+    while i > 0:
+        p = (i - 1) >> 1
+        if hk[p] < k or (hk[p] == k and hv[p] <= v):
+            break
+        hk[i] = hk[p]
+        hv[i] = hv[p]
+        i = p
+    hk[i] = k
+    hv[i] = v
+    return hk, hv, n + 1
+
+
+@njit(cache=True, inline="always")
+def _heap_pop(hk, hv, n):
+    """Remove the top (read hk[0], hv[0] first); return the new size."""
+    n -= 1
+    if n == 0:
+        return 0
+    k = hk[n]
+    v = hv[n]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        if c + 1 < n and (hk[c + 1] < hk[c] or (hk[c + 1] == hk[c] and hv[c + 1] < hv[c])):
+            c += 1
+        if k < hk[c] or (k == hk[c] and v <= hv[c]):
+            break
+        hk[i] = hk[c]
+        hv[i] = hv[c]
+        i = c
+    hk[i] = k
+    hv[i] = v
+    return n
+
+
+@njit(cache=True, inline="always")
+def _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
+    """Whether face f of unit u (in pore p) has water behind it: its throat is open and
+    filled, or its other pore holds connected water."""
+    t = uthroat[u, f]
+    if t < 0 or not t_open[t]:
+        return False
+    if filled[t]:
+        return True
+    q = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
+    return q != p and connw[q]
+
+
+@njit(cache=True)
+def _push_pore(p, tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, uthroat, eid, wet, filled,
+               connw, kc, kb, use_b, use_c, done_body, done_c, done_b, m, hk, hv, nh):
+    """Push every candidate threshold of air pore p that its state makes available and that
+    is not in the heap yet (body through a water face, (c), (b)); item = kind * m + p."""
+    for k in range(pt_ptr[p], pt_ptr[p + 1]):
+        t = pt_t[k]
+        if not t_open[t]:
+            continue
+        s = 0 if tp[t, 0] == p else 1
+        q = tp[t, 1 - s]
+        if q == p or done_body[t, s]:
+            continue
+        if connw[q] or filled[t]:
+            done_body[t, s] = True
+            hk, hv, nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
+    if use_b or use_c:
+        wf = np.zeros(4, np.bool_)
+        for k in range(pu_ptr[p], pu_ptr[p + 1]):
+            u = pu_u[k]
+            for f in range(4):
+                wf[f] = _face_water(u, f, p, uthroat, tp, t_open, filled, connw)
+            if use_c:
+                for f in range(4):
+                    if not wf[f]:
+                        continue
+                    for mm in range(3):
+                        v = kc[u, f, mm]
+                        if v == v and not done_c[u, f, mm] \
+                                and wet[eid[u, EIDX[FACES[f, mm], f]]]:
+                            done_c[u, f, mm] = True
+                            hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
+            if use_b:
+                for e in range(6):
+                    v = kb[u, e]
+                    if v == v and not done_b[u, e] and wf[EFACES[e, 0]] and wf[EFACES[e, 1]]:
+                        done_b[u, e] = True
+                        hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_B * m + p)
+    return hk, hv, nh
+
+
+@njit(cache=True, inline="always")
+def _air_at_start(q, water, fill_level, level):
+    return (not water[q]) or fill_level[q] == level
+
+
+@njit(cache=True)
+def _push_throat(t, tp, t_open, filled, water, fill_level, level, tunit, tface, eid, wet, kd,
+                 done_d, m, hk, hv, nh):
+    """Push the ring-merger (snap-off) corners of throat t that became available (both face
+    edges at the corner wet, both pores air at the level's start); item = 3 m + t."""
+    if filled[t] or not t_open[t]:
+        return hk, hv, nh
+    if not (_air_at_start(tp[t, 0], water, fill_level, level)
+            and _air_at_start(tp[t, 1], water, fill_level, level)):
+        return hk, hv, nh
+    u, f = tunit[t], tface[t]
+    if u < 0 or f < 0:
+        return hk, hv, nh
+    for mm in range(3):
+        c = FACES[f, mm]
+        o1 = FACES[f, (mm + 1) % 3]
+        o2 = FACES[f, (mm + 2) % 3]
+        v = kd[u, f, mm]
+        if v == v and not done_d[t, mm] and wet[eid[u, EIDX[c, o1]]] \
+                and wet[eid[u, EIDX[c, o2]]]:
+            done_d[t, mm] = True
+            hk, hv, nh = _heap_push(hk, hv, nh, -v, 3 * m + t)
+    return hk, hv, nh
+
+
+@njit(cache=True, inline="always")
+def _valid(x, m, water, trapped, filled, tp, fill_level, level):
+    """Whether heap item x can still happen: its pore air and not trapped, or its throat open
+    to air on both sides (at the level's start) and not filled."""
+    if x < 3 * m:
+        p = x % m
+        return not (water[p] or trapped[p])
+    t = x - 3 * m
+    return (not filled[t]) and _air_at_start(tp[t, 0], water, fill_level, level) \
+        and _air_at_start(tp[t, 1], water, fill_level, level)
+
+
+@njit(cache=True)
+def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, connw, water,
+                   trapped, top, kc, kb, use_b, use_c, done_body, done_c, done_b, m, hk, hv,
+                   nh):
+    """Throat t has just become a water face of its side-s pore (the other side's water got
+    connected, or t filled): push that pore's body candidate through t and the (c) and (b)
+    candidates of the face."""
+    p = tp[t, s]
+    if water[p] or trapped[p] or top[p] or not t_open[t] or tp[t, 1 - s] == p:
+        return hk, hv, nh
+    if not done_body[t, s]:
+        done_body[t, s] = True
+        hk, hv, nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
+    u, f = tu2[t, s], tf2[t, s]
+    if u < 0 or f < 0:
+        return hk, hv, nh
+    if use_c:
+        for mm in range(3):
+            v = kc[u, f, mm]
+            if v == v and not done_c[u, f, mm] and wet[eid[u, EIDX[FACES[f, mm], f]]]:
+                done_c[u, f, mm] = True
+                hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
+    if use_b:
+        for j in range(3):
+            e = EIDX[FACES[f, j], FACES[f, (j + 1) % 3]]
+            g = EFACES[e, 0] if EFACES[e, 0] != f else EFACES[e, 1]
+            v = kb[u, e]
+            if v == v and not done_b[u, e] and _face_water(u, g, p, uthroat, tp, t_open,
+                                                           filled, connw):
+                done_b[u, e] = True
+                hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_B * m + p)
+    return hk, hv, nh
+
+
+@njit(cache=True)
+def _on_edge_wet(g, e_ptr, e_ul, unit_pore, tp, t_open, uthroat, eid, filled, connw, water,
+                 trapped, top, kc, use_c, done_c, m, hk, hv, nh):
+    """Edge g has just got a ring: push the (c) candidates whose ring edge it is (face f and
+    corner k of the unit with (k, f) = g) where face f already has water behind it."""
+    if not use_c:
+        return hk, hv, nh
+    for k in range(e_ptr[g], e_ptr[g + 1]):
+        code = e_ul[k]
+        u = code // 6
+        le = code % 6
+        p = unit_pore[u]
+        if water[p] or trapped[p] or top[p]:
+            continue
+        for side in range(2):
+            f = EDGES[le, side]
+            kv = EDGES[le, 1 - side]
+            mm = POS[f, kv]
+            v = kc[u, f, mm]
+            if v == v and not done_c[u, f, mm] and _face_water(u, f, p, uthroat, tp, t_open,
+                                                               filled, connw):
+                done_c[u, f, mm] = True
+                hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
+    return hk, hv, nh
+
+
+@njit(cache=True, inline="always")
+def _find(parent, x):
+    r = x
+    while parent[r] != r:
+        r = parent[r]
+    while parent[x] != r:
+        nx = parent[x]
+        parent[x] = r
+        x = nx
+    return r
+
+
+@njit(cache=True, inline="always")
+def _merge(parent, head, tail, nxt, a, b):
+    """Union of search groups a, b (roots); their queues concatenated. Returns the root."""
+    if a == b:
+        return a
+    if b < a:
+        a, b = b, a
+    parent[b] = a
+    if head[b] >= 0:
+        if head[a] < 0:
+            head[a] = head[b]
+        else:
+            nxt[tail[a]] = head[b]
+        tail[a] = tail[b]
+    head[b] = -1
+    tail[b] = -1
+    return a
+
+
+@njit(cache=True)
+def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trapped, vis, grp,
+                 nxt, stamp, parent, head, tail, live, buf):
+    """Mark the air pieces that the seeds' changes cut off from the top reservoir (see the
+    module docstring). vis/grp/nxt/buf are per-pore scratch arrays, parent/head/tail/live
+    per-seed ones (at least ns + 1 long); stamp is new per call. Returns the number of
+    pores expanded."""
+    topg = ns
+    for i in range(ns + 1):
+        parent[i] = i
+        head[i] = -1
+        tail[i] = -1
+        live[i] = i
+    nvis = 0
+    top_hit = False
+    for i in range(ns):
+        s = seeds[i]
+        if vis[s] == stamp:
+            _merge(parent, head, tail, nxt, _find(parent, i), _find(parent, grp[s]))
+            continue
+        vis[s] = stamp
+        grp[s] = i
+        buf[nvis] = s
+        nvis += 1
+        if top[s]:
+            top_hit = True
+            _merge(parent, head, tail, nxt, _find(parent, i), _find(parent, topg))
+        else:
+            nxt[s] = -1
+            head[i] = s
+            tail[i] = s
+    nlive = ns + 1
+    expanded = 0
+    while True:
+        # compact the live roots; stop test
+        m = 0
+        rt = _find(parent, topg)
+        nontop = 0
+        for j in range(nlive):
+            r = live[j]
+            if parent[r] == r and head[r] >= 0:
+                live[m] = r
+                m += 1
+                if r != rt or not top_hit:
+                    nontop += 1
+        nlive = m
+        if top_hit:
+            if nontop == 0:
+                break
+        elif nlive <= 1:
+            break
+        for j in range(nlive):
+            r = _find(parent, live[j])
+            x = head[r]
+            if x < 0:
+                continue
+            head[r] = nxt[x]
+            if head[r] < 0:
+                tail[r] = -1
+            expanded += 1
+            for k in range(pt_ptr[x], pt_ptr[x + 1]):
+                t = pt_t[k]
+                if not t_open[t] or filled[t]:
+                    continue
+                y = tp[t, 1] if tp[t, 0] == x else tp[t, 0]
+                if water[y]:
+                    continue
+                r = _find(parent, r)
+                if vis[y] == stamp:
+                    ry = _find(parent, grp[y])
+                    if ry != r:
+                        r = _merge(parent, head, tail, nxt, r, ry)
+                    continue
+                vis[y] = stamp
+                grp[y] = r
+                buf[nvis] = y
+                nvis += 1
+                if top[y]:
+                    top_hit = True
+                    r = _merge(parent, head, tail, nxt, r, _find(parent, topg))
+                    continue
+                nxt[y] = -1
+                if head[r] < 0:
+                    head[r] = y
+                else:
+                    nxt[tail[r]] = y
+                tail[r] = y
+    rt = _find(parent, topg)
+    for j in range(nvis):
+        x = buf[j]
+        r = _find(parent, grp[x])
+        if head[r] >= 0:            # the last unresolved piece: it holds the top
+            continue
+        if top_hit and r == rt:
+            continue
+        trapped[x] = True
+    return expanded
+
+
+@njit(cache=True)
+def _initial_air(tp, t_open, filled, water, top, pt_ptr, pt_t, trapped):
+    """trapped[p] for air pores not linked to the top reservoir (breadth-first from top)."""
+    m = water.size
+    seen = np.zeros(m, np.bool_)
+    q = np.empty(m, np.int64)
+    n = 0
+    for p in range(m):
+        if top[p] and not water[p]:
+            seen[p] = True
+            q[n] = p
+            n += 1
+    i = 0
+    while i < n:
+        x = q[i]
+        i += 1
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):
+            t = pt_t[k]
+            if not t_open[t] or filled[t]:
+                continue
+            y = tp[t, 1] if tp[t, 0] == x else tp[t, 0]
+            if water[y] or seen[y]:
+                continue
+            seen[y] = True
+            q[n] = y
+            n += 1
+    for p in range(m):
+        trapped[p] = (not water[p]) and not seen[p]
+
+
+@njit(cache=True)
+def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
+    """Make p connected water and spread it over the water pores it links (trapped water
+    reconnecting); appends every newly connected pore to out. Returns the new count."""
+    connw[p] = True
+    start = nout
+    out[nout] = p
+    nout += 1
+    i = start
+    while i < nout:                          # out[start:nout] doubles as the queue
+        x = out[i]
+        i += 1
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):
+            t = pt_t[k]
+            if not t_open[t]:
+                continue
+            y = tp[t, 1] if tp[t, 0] == x else tp[t, 0]
+            if water[y] and not connw[y]:
+                connw[y] = True
+                out[nout] = y
+                nout += 1
+    return nout
+
+
+@njit(cache=True)
+def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit,
+                    tface, tu2, tf2, eid, e_ptr, e_ul, et_ptr, et_t, kc, kb, kd, use_b, use_c,
+                    use_d, water0, wet0, top, bottom, vol, intl):
+    """Run the cooperative imbibition; see the module docstring.
+
+    Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
+    throat_level, n_pushes, n_expanded): per level the threshold and the internal water
+    volume after it; final phases; per pore the level that filled it (-1) and the criterion
+    (0 body, 1 (b), 2 (c)); per throat the level that filled it by (d) (-1).
+    """
+    m = water0.size
+    nt = tp.shape[0]
+    water = water0.copy()
+    filled = np.zeros(nt, np.bool_)
+    wet = wet0.copy()
+    connw = np.zeros(m, np.bool_)
+    scratch = np.empty(m, np.int64)
+    for p in range(m):
+        if bottom[p] and water[p] and not connw[p]:
+            _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, scratch, 0)
+    for p in range(m):
+        if water[p]:
+            for k in range(pu_ptr[p], pu_ptr[p + 1]):
+                for e in range(6):
+                    wet[eid[pu_u[k], e]] = True
+    trapped = np.zeros(m, np.bool_)
+    _initial_air(tp, t_open, filled, water, top, pt_ptr, pt_t, trapped)
+    fill_level = np.full(m, -1, np.int64)
+    pore_kind = np.full(m, -1, np.int64)
+    throat_level = np.full(nt, -1, np.int64)
+    done_body = np.zeros((nt, 2), np.bool_)
+    done_c = np.zeros(kc.shape, np.bool_)
+    done_b = np.zeros(kb.shape, np.bool_)
+    done_d = np.zeros((nt, 3), np.bool_)
+    hk = np.empty(1024, np.float64)
+    hv = np.empty(1024, np.int64)
+    nh = 0
+    level = 0
+    for p in range(m):
+        if water[p] or trapped[p] or top[p]:
+            continue
+        hk, hv, nh = _push_pore(p, tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, uthroat, eid,
+                                wet, filled, connw, kc, kb, use_b, use_c, done_body, done_c,
+                                done_b, m, hk, hv, nh)
+    if use_d:
+        for t in range(nt):
+            hk, hv, nh = _push_throat(t, tp, t_open, filled, water, fill_level, level, tunit,
+                                      tface, eid, wet, kd, done_d, m, hk, hv, nh)
+    n_pushes = nh
+    lev_k = np.empty(64, np.float64)
+    lev_s = np.empty(64, np.float64)
+    nlev = 0
+    s_vol = 0.0
+    for p in range(m):
+        if water[p] and intl[p]:
+            s_vol += vol[p]
+    vis = np.zeros(m, np.int64)
+    grp = np.zeros(m, np.int64)
+    nxt = np.full(m, -1, np.int64)
+    s_buf = np.empty(m, np.int64)
+    s_parent = np.empty(64, np.int64)
+    s_head = np.empty(64, np.int64)
+    s_tail = np.empty(64, np.int64)
+    s_live = np.empty(64, np.int64)
+    stamp = 0
+    n_expanded = 0
+    changed_p = np.empty(m, np.int64)
+    changed_t = np.empty(nt, np.int64)
+    touched = np.empty(wet0.size, np.int64)
+    stash_k = np.empty(64, np.float64)
+    stash_v = np.empty(64, np.int64)
+    seeds = np.empty(16, np.int64)
+    newly = np.empty(m, np.int64)
+    while nh > 0:
+        k0 = hk[0]
+        v0 = hv[0]
+        nh = _heap_pop(hk, hv, nh)
+        if not _valid(v0, m, water, trapped, filled, tp, fill_level, level):
+            continue
+        kap = -k0
+        if not (kap > 0):
+            break
+        # ---- one level at kappa = kap: every event at exactly kap, also those that
+        # become available during the level; those above kap wait for the next level
+        ncp = 0
+        nct = 0
+        nst = 0
+        pend_k = k0
+        pend_v = v0
+        have = True
+        while True:
+            if not have:
+                if nh == 0:
+                    break
+                pend_k = hk[0]
+                pend_v = hv[0]
+                if -pend_k < kap:
+                    break
+                nh = _heap_pop(hk, hv, nh)
+                if -pend_k > kap:                      # above the level: next level
+                    if nst == stash_k.size:
+                        sk = np.empty(2 * nst, np.float64)
+                        sv = np.empty(2 * nst, np.int64)
+                        sk[:nst] = stash_k[:nst]
+                        sv[:nst] = stash_v[:nst]
+                        stash_k, stash_v = sk, sv
+                    stash_k[nst] = pend_k
+                    stash_v[nst] = pend_v
+                    nst += 1
+                    continue
+            have = False
+            x = pend_v
+            if not _valid(x, m, water, trapped, filled, tp, fill_level, level):
+                continue
+            nnew = 0
+            nw = 0
+            if x < 3 * m:
+                p = x % m
+                water[p] = True
+                fill_level[p] = level
+                pore_kind[p] = x // m
+                changed_p[ncp] = p
+                ncp += 1
+                if intl[p]:
+                    s_vol += vol[p]
+                linked = False
+                for k in range(pt_ptr[p], pt_ptr[p + 1]):
+                    t = pt_t[k]
+                    y = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
+                    if t_open[t] and y != p and connw[y]:
+                        linked = True
+                if linked:
+                    nnew = _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, newly, 0)
+                for k in range(pu_ptr[p], pu_ptr[p + 1]):
+                    u = pu_u[k]
+                    for e in range(6):
+                        g = eid[u, e]
+                        if not wet[g]:
+                            wet[g] = True
+                            touched[nw] = g
+                            nw += 1
+            else:
+                t = x - 3 * m
+                filled[t] = True
+                throat_level[t] = level
+                changed_t[nct] = t
+                nct += 1
+                newly[0] = tp[t, 0]
+                newly[1] = tp[t, 1]
+                nnew = -2                           # re-evaluate both pores, no spreading
+                u, f = tunit[t], tface[t]
+                for mm in range(3):
+                    a = FACES[f, mm]
+                    b = FACES[f, (mm + 1) % 3]
+                    g = eid[u, EIDX[a, b]]
+                    if not wet[g]:
+                        wet[g] = True
+                        touched[nw] = g
+                        nw += 1
+            # ---- push the candidates the change made available
+            nh0 = nh
+            if nnew == -2:
+                for side in range(2):
+                    hk, hv, nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2, uthroat,
+                                                eid, wet, filled, connw, water, trapped, top,
+                                                kc, kb, use_b, use_c, done_body, done_c,
+                                                done_b, m, hk, hv, nh)
+            else:
+                for i in range(nnew):
+                    y0 = newly[i]
+                    for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
+                        t = pt_t[k]
+                        side = 1 if tp[t, 0] == y0 else 0
+                        hk, hv, nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2,
+                                                    uthroat, eid, wet, filled, connw, water,
+                                                    trapped, top, kc, kb, use_b, use_c,
+                                                    done_body, done_c, done_b, m, hk, hv, nh)
+            for i in range(nw):
+                g = touched[i]
+                hk, hv, nh = _on_edge_wet(g, e_ptr, e_ul, unit_pore, tp, t_open, uthroat, eid,
+                                          filled, connw, water, trapped, top, kc, use_c,
+                                          done_c, m, hk, hv, nh)
+                if use_d:
+                    for k in range(et_ptr[g], et_ptr[g + 1]):
+                        hk, hv, nh = _push_throat(et_t[k], tp, t_open, filled, water,
+                                                  fill_level, level, tunit, tface, eid, wet,
+                                                  kd, done_d, m, hk, hv, nh)
+            n_pushes += nh - nh0
+        for i in range(nst):
+            hk, hv, nh = _heap_push(hk, hv, nh, stash_k[i], stash_v[i])
+        # ---- trapping after the level
+        ns = 0
+        for i in range(ncp + nct):
+            if i < ncp:
+                p = changed_p[i]
+                for k in range(pt_ptr[p], pt_ptr[p + 1]):
+                    t = pt_t[k]
+                    if not t_open[t] or (filled[t] and throat_level[t] != level):
+                        continue
+                    y = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
+                    if water[y] or trapped[y]:
+                        continue
+                    if ns == seeds.size:
+                        sd = np.empty(2 * ns, np.int64)
+                        sd[:ns] = seeds[:ns]
+                        seeds = sd
+                    seeds[ns] = y
+                    ns += 1
+            else:
+                t = changed_t[i - ncp]
+                for side in range(2):
+                    y = tp[t, side]
+                    if water[y] or trapped[y]:
+                        continue
+                    if ns == seeds.size:
+                        sd = np.empty(2 * ns, np.int64)
+                        sd[:ns] = seeds[:ns]
+                        seeds = sd
+                    seeds[ns] = y
+                    ns += 1
+        if ns:
+            stamp += 1
+            if ns + 1 > s_parent.size:
+                s_parent = np.empty(2 * (ns + 1), np.int64)
+                s_head = np.empty(2 * (ns + 1), np.int64)
+                s_tail = np.empty(2 * (ns + 1), np.int64)
+                s_live = np.empty(2 * (ns + 1), np.int64)
+            n_expanded += _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t,
+                                       trapped, vis, grp, nxt, stamp, s_parent, s_head, s_tail,
+                                       s_live, s_buf)
+        if nlev == lev_k.size:
+            a1 = np.empty(2 * nlev, np.float64)
+            a2 = np.empty(2 * nlev, np.float64)
+            a1[:nlev] = lev_k[:nlev]
+            a2[:nlev] = lev_s[:nlev]
+            lev_k, lev_s = a1, a2
+        lev_k[nlev] = kap
+        lev_s[nlev] = s_vol
+        nlev += 1
+        level += 1
+    return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
+            fill_level, pore_kind, throat_level, n_pushes, n_expanded)

@@ -1,0 +1,135 @@
+"""Drive the cooperative-imbibition kernel (`_coop_engine`) and turn its levels into a Curve.
+
+The rules are those of `granpore.invasion.cooperative`; `imbibition(..., cooperative=...)`
+calls `cooperative_imbibition` when a mechanism is on (every mechanism off runs today's
+engine). Units: Pc [Pa], kappa = Pc / gamma [1/m], volumes [m^3].
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+
+from ..network.core import PoreNetwork
+from .conventions import Convention, directed_thresholds, throat_open
+from .cooperative import CooperativeGeometry, mechanisms_label
+from .curve import Curve, State
+
+
+def _csr(keys: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (indptr (n+1,), values grouped by key, stable) of pairs key -> value."""
+    order = np.argsort(keys, kind="stable")
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(keys, minlength=n), out=indptr[1:])
+    return indptr, np.ascontiguousarray(values[order], np.int64)
+
+
+def residual_rings(geometry: CooperativeGeometry, initial, gamma: float) -> np.ndarray:
+    """(E,) edges holding a ring at the start of a main / scanning imbibition: every edge
+    whose gap limit kappa_max was never exceeded by the drainage before it (touching and
+    overlapping contacts always). The drainage's largest Pc is the initial Curve's largest
+    point (or a State's pc); without one (a plain state) only contacts keep a ring. Primary
+    imbibition (initial None): no ring."""
+    km = geometry.edge_kappa_max
+    if initial is None:
+        return np.zeros(km.size, bool)
+    pc_max = None
+    if isinstance(initial, Curve) and initial.direction == "drainage" and initial.pc.size:
+        pc_max = float(np.max(initial.pc))
+    elif isinstance(initial, State) and initial.pc is not None:
+        pc_max = float(initial.pc)
+    if pc_max is None:
+        return np.isposinf(km)
+    return km >= pc_max / gamma
+
+
+def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, mech,
+                           conv: Convention, gamma: float, water0: np.ndarray,
+                           pc_start: float | None, wet0: np.ndarray, name: str) -> Curve:
+    """One cooperative imbibition (exact event curve) from phases `water0` with rings on the
+    edges `wet0`; `mech` the mechanisms on. See `granpore.invasion.cooperative`."""
+    from ._coop_engine import cooperative_run
+    from .graph import topology
+
+    geometry.check(network, conv.advancing_angle_deg, mech)
+    m, nt = network.n_pores, network.n_throats
+    tp = np.ascontiguousarray(network.throat_pores, np.int64)
+    t_open = throat_open(network)
+    bthr = np.full((nt, 2), -np.inf)
+    ot = np.flatnonzero(t_open)
+    for s in (0, 1):
+        bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
+    pt_ptr, pt_t = _csr(tp.ravel(), np.repeat(np.arange(nt), 2), m)
+    u = geometry.unit_pore.size
+    pu_ptr, pu_u = _csr(geometry.unit_pore, np.arange(u), m)
+    eid = geometry.edge_id
+    e_ptr, e_ul = _csr(eid.ravel(), np.arange(u * 6), geometry.edge_kappa_max.size)
+    tu2, tf2 = _throat_sides(geometry, tp)
+    tedge = _throat_edges(geometry)
+    ok = tedge >= 0
+    et_ptr, et_t = _csr(tedge[ok], np.repeat(np.arange(nt)[:, None], 3, 1)[ok],
+                        geometry.edge_kappa_max.size)
+    intl = network.pore_internal
+    topo = topology(network)
+    out = cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, geometry.unit_pore,
+                          geometry.unit_throat, geometry.throat_unit, geometry.throat_face,
+                          tu2, tf2, eid, e_ptr, e_ul, et_ptr, et_t, geometry.kc, geometry.kb,
+                          geometry.kd,
+                          "b" in mech, "c" in mech, "d" in mech,
+                          np.ascontiguousarray(water0, bool), np.ascontiguousarray(wet0, bool),
+                          network.pore_top, network.pore_bottom, network.pore_volume, intl)
+    (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level, n_push,
+     n_exp) = out
+    vint = float(network.pore_volume[intl].sum())
+    run = np.minimum.accumulate(np.concatenate(
+        [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
+    pc = run * gamma
+    sat = lev_s / vint if vint > 0 else np.zeros_like(lev_s)
+    s0 = float(network.pore_volume[intl & water0].sum() / vint) if vint > 0 else 0.0
+    pore_pc = np.full(m, np.nan)
+    hit = fill_level >= 0
+    pore_pc[hit] = pc[fill_level[hit]]
+    kinds = np.bincount(kind[hit], minlength=3)
+    snap = (throat_level >= 0) & ~water[tp[:, 0]] & ~water[tp[:, 1]]
+    stats = {"n_events": int(lev_k.size), "n_invaded": int(hit.sum()),
+             "cooperative": mechanisms_label(mech), "filled_by_body": int(kinds[0]),
+             "filled_by_b": int(kinds[1]), "filled_by_c": int(kinds[2]),
+             "throats_closed": int((throat_level >= 0).sum()), "snap_off": int(snap.sum()),
+             "heap_pushes": int(n_push), "trap_search_steps": int(n_exp),
+             "restarts": 0}
+    return Curve(
+        process=name, pc=np.ascontiguousarray(pc), saturation=np.ascontiguousarray(sat),
+        phase_water=water, trapped_water=water & ~connw, trapped_air=trapped & ~water,
+        gamma=gamma, preset=conv.name, convention_spec=asdict(conv), direction="imbibition",
+        protocol="event", pore_pc=pore_pc, pore_event=np.where(hit, fill_level, -1),
+        initial_water=np.ascontiguousarray(water0, bool).copy(), s_initial=s0,
+        pc_start=pc_start, stats=stats, throat_water=snap,
+        graph=(topo, t_open[topo.throat]))
+
+
+def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
+    """(T, 2) unit and (T, 2) face of each throat on each side (-1: no face geometry)."""
+    nt = tp.shape[0]
+    tu2 = np.full((nt, 2), -1, np.int64)
+    tf2 = np.full((nt, 2), -1, np.int64)
+    u, f = np.nonzero(geometry.unit_throat >= 0)
+    t = geometry.unit_throat[u, f]
+    side = np.where(geometry.unit_pore[u] == tp[t, 0], 0, 1)
+    tu2[t, side] = u
+    tf2[t, side] = f
+    return tu2, tf2
+
+
+def _throat_edges(geometry: CooperativeGeometry) -> np.ndarray:
+    """(T, 3) global ids of each throat's face edges (-1: no face geometry)."""
+    from ._coop_engine import EIDX, FACES
+
+    u, f = geometry.throat_unit, geometry.throat_face
+    ok = (u >= 0) & (f >= 0)
+    out = np.full((u.size, 3), -1, np.int64)
+    fa = FACES[np.where(ok, f, 0)]                            # (T, 3) local vertices
+    for k, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
+        le = EIDX[fa[:, i], fa[:, j]]
+        out[:, k] = np.where(ok, geometry.edge_id[np.where(ok, u, 0), le], -1)
+    return out

@@ -1,0 +1,186 @@
+"""Cooperative imbibition engine (`cooperative_engine`, `_coop_engine`) against its naive
+oracle (`cooperative_reference`) with every mechanism on; mechanisms off against today's
+engine; lattices; invariants of the curves; the API's checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granpore.invasion import cooperative_geometry, drainage, imbibition, run_processes
+from granpore.invasion.conventions import get_convention
+from granpore.invasion.cooperative import parse_mechanisms
+from granpore.invasion.cooperative_engine import cooperative_imbibition, residual_rings
+from granpore.invasion.cooperative_reference import naive_cooperative_imbibition
+from granpore.invasion.process import _initial
+from granpore.network import build_network
+from granpore.network.merge import merge_pores
+from granpore.network.testing import lattice_packing, random_packing
+
+
+def _agree(c, o, net):
+    """The engine's curve equals the oracle's: every point (Pc to rounding of cos theta, S to
+    summation order) and every final mask."""
+    assert c.pc.size == o["pc"].size
+    np.testing.assert_allclose(c.pc, o["pc"], rtol=1e-13, atol=0)
+    np.testing.assert_allclose(c.saturation, o["saturation"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(c.phase_water, o["water"])
+    np.testing.assert_array_equal(c.trapped_air, o["trapped_air"])
+    np.testing.assert_array_equal(c.trapped_water, o["trapped_water"])
+    tp = net.throat_pores
+    np.testing.assert_array_equal(c.throat_water, o["throat_filled"] & ~o["water"][tp].any(1))
+
+
+def _case(seed, n=30, periodic=(True, True, True)):
+    pk = random_packing(n, porosity=0.42, mean_radius=1e-4, seed=seed, periodic=periodic)
+    return pk, build_network(pk, pore_radius=True)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return _case(1)
+
+
+def _compare(pk, net, theta, main, mech="all"):
+    g = cooperative_geometry(net, pk, advancing_angle_deg=theta)
+    dr = drainage(net) if main else None
+    c = imbibition(net, cooperative=mech, geometry=g, initial=dr, advancing_angle_deg=theta)
+    o = naive_cooperative_imbibition(
+        net, g, mechanisms=mech, advancing_angle_deg=theta,
+        initial_water=None if dr is None else dr.phase_water,
+        wet0=residual_rings(g, dr, 0.072))
+    _agree(c, o, net)
+    return c
+
+
+@pytest.mark.parametrize("merged", [False, True])
+@pytest.mark.parametrize("main", [False, True])
+def test_engine_equals_the_naive_oracle_with_every_mechanism_on(small, merged, main):
+    pk, net = small
+    if merged:
+        net = merge_pores(net, "overlap:1", packing=pk)
+    c = _compare(pk, net, 30.0, main)
+    st = c.stats
+    # the case exercises the mechanisms: (b) acts at theta > 0, (d) closes throats
+    assert st["filled_by_b"] > 0 and st["snap_off"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [2, 3, 4])
+@pytest.mark.parametrize("theta", [0.0, 30.0])
+@pytest.mark.parametrize("merged", [False, True])
+@pytest.mark.parametrize("main", [False, True])
+def test_engine_equals_the_oracle_on_more_networks(seed, theta, merged, main):
+    pk, net = _case(seed, 40)
+    if merged:
+        net = merge_pores(net, "overlap:1", packing=pk)
+    _compare(pk, net, theta, main)
+    for mech in ("c", "d", "b,d"):
+        _compare(pk, net, theta, main, mech)
+
+
+@pytest.mark.parametrize("periodic", [(True, True, False), (False, False, False)])
+def test_walled_networks_agree_with_the_oracle(periodic):
+    pk = lattice_packing("bcc", 2, radius=1.0, spacing=1.03, jitter=0.08, seed=2,
+                         periodic=periodic)
+    net = build_network(pk, pore_radius=True)
+    wall = (net.pore_spheres < 0).any(1)
+    assert wall.any()
+    c = _compare(pk, net, 30.0, True)
+    g = cooperative_geometry(net, pk)
+    # units with a wall vertex take no ring and no cooperative event
+    assert np.all(np.isnan(g.kc[wall])) and np.all(np.isnan(g.kd[wall]))
+    assert 0 <= c.s_max <= 1
+
+
+@pytest.mark.parametrize("main", [False, True])
+def test_mechanisms_off_through_the_kernel_is_todays_curve(main):
+    pk, net = _case(3, 200)
+    g = cooperative_geometry(net, pk, mechanisms="none")
+    dr = drainage(net) if main else None
+    base = imbibition(net, initial=dr)
+    w0, pc0, _ = _initial(net, "imbibition", dr)
+    k = cooperative_imbibition(net, g, (), get_convention("paper"), 0.072, w0, pc0,
+                               residual_rings(g, dr, 0.072), base.process)
+    np.testing.assert_array_equal(k.pc, base.pc)
+    np.testing.assert_allclose(k.saturation, base.saturation, rtol=0, atol=1e-14)
+    for f in ("phase_water", "trapped_air", "trapped_water", "pore_event"):
+        np.testing.assert_array_equal(getattr(k, f), getattr(base, f))
+    # and the public switch: every mechanism off dispatches to today's engine, bit for bit
+    off = imbibition(net, initial=dr, cooperative="none")
+    np.testing.assert_array_equal(off.saturation, base.saturation)
+    np.testing.assert_array_equal(off.pc, base.pc)
+
+
+@pytest.mark.parametrize("kind", ["sc", "fcc"])
+def test_lattices_fill_one_level_per_pore_type_with_every_mechanism(kind):
+    # equal touching spheres: ring merger lies below the body thresholds (SC 0.707 < 2.73,
+    # FCC 4.10 < 4.83 < 8.90, in units of 1/R), so cooperation changes nothing here and
+    # the curve keeps one level per pore type
+    pk = lattice_packing(kind, 3, radius=1.0)
+    net = build_network(pk, pore_radius=True)
+    g = cooperative_geometry(net, pk)
+    base = imbibition(net)
+    c = imbibition(net, cooperative="all", geometry=g)
+    np.testing.assert_array_equal(c.phase_water, base.phase_water)
+    assert np.unique(base.pore_pc[np.isfinite(base.pore_pc)]).size == np.unique(
+        c.pore_pc[np.isfinite(c.pore_pc)]).size
+    kd = g.kd[np.isfinite(g.kd)]
+    merger = {"sc": np.sqrt(2) / 2, "fcc": 3 * (1 + np.sqrt(3)) / 2}[kind]
+    # the engine's critical curvature of the ring merger on the lattice faces
+    assert kd.size and np.max(np.abs(kd[np.abs(kd - merger) < 0.05] - merger)) < 1e-9
+
+
+def test_curves_are_quasi_static_and_snap_off_closes_air_throats():
+    pk, net = _case(5, 200)
+    g = cooperative_geometry(net, pk)
+    dr = drainage(net)
+    for mech in ("c", "d", "all"):
+        c = imbibition(net, initial=dr, cooperative=mech, geometry=g)
+        assert np.all(np.diff(c.pc) <= 0) and np.all(np.diff(c.saturation) >= -1e-15)
+        assert not np.any(c.phase_water & c.trapped_air)
+        assert c.s_initial == pytest.approx(dr.saturation[-1], abs=1e-12)
+    d = imbibition(net, initial=dr, cooperative="d", geometry=g)
+    assert d.stats["snap_off"] > 0 and d.stats["filled_by_c"] == 0
+    # a closed throat separates two air units, and it is closed to air: no snapped-off
+    # throat lies inside an air cluster that the curve calls connected through it
+    tp = net.throat_pores[d.throat_water]
+    assert not d.phase_water[tp].any()
+
+
+def test_lateral_translation_gives_the_same_curve():
+    pk, net = _case(6, 60)
+    # lateral shift (the reservoirs are the top and bottom layers of the box)
+    d = np.array([0.37, 0.21, 0.0]) * pk.lengths
+    sh = pk.__class__(**{**pk.__dict__, "positions": (pk.positions + d) % pk.lengths})
+    net2 = build_network(sh, pore_radius=True)
+    a = imbibition(net, cooperative="all", packing=pk, initial=drainage(net))
+    b = imbibition(net2, cooperative="all", packing=sh, initial=drainage(net2))
+    np.testing.assert_allclose(np.sort(a.pc), np.sort(b.pc), rtol=1e-9)
+    assert a.s_max == pytest.approx(b.s_max, abs=1e-9)
+    assert a.stats["snap_off"] == b.stats["snap_off"]
+
+
+def test_api_checks_and_chaining(small):
+    pk, net = small
+    with pytest.raises(ValueError, match="needs the sphere geometry"):
+        imbibition(net, cooperative="all")
+    with pytest.raises(ValueError, match="event protocol only"):
+        imbibition(net, cooperative="c", packing=pk, pc=[100.0, 50.0])
+    with pytest.raises(ValueError, match="cooperative: 'x'"):
+        imbibition(net, cooperative="x", packing=pk)
+    g = cooperative_geometry(net, pk)
+    with pytest.raises(ValueError, match="advancing angle"):
+        imbibition(net, cooperative="c", geometry=g, advancing_angle_deg=20.0)
+    other = build_network(random_packing(30, seed=9), pore_radius=True)
+    with pytest.raises(ValueError, match="computed for"):
+        imbibition(other, cooperative="c", geometry=g)
+    assert parse_mechanisms("preset", "grains") == ("b", "c", "d")
+    assert parse_mechanisms("preset", "paper") == ()
+    assert parse_mechanisms("d, c") == ("c", "d")
+    # chained processes: the geometry from `packing` once, main drainage after it
+    cs = run_processes(net, ["primary_imbibition", "main_drainage"], cooperative="all",
+                       packing=pk)
+    assert cs["primary_imbibition"].stats["cooperative"] == "b,c,d"
+    assert 0 <= cs["main_drainage"].saturation[-1] <= 1
+    assert cs["primary_imbibition"].state_at(cs["primary_imbibition"].pc[-1]) is not None
