@@ -1,0 +1,82 @@
+"""Cost of cooperative imbibition against today's imbibition on the same network (prints).
+
+    python benchmarks/cooperative.py              # 4000 spheres (the project's reference size)
+    python benchmarks/cooperative.py --n 1000
+    python benchmarks/cooperative.py --quick      # 300 spheres
+
+Random polydisperse packing (network.testing.random_packing, porosity 0.40), measured in
+this run: build_network (baseline of the geometry), the cooperative geometry
+(`cooperative_geometry`, once per network and angle; and the merged network's from it),
+today's imbibition (primary, and main after primary drainage; exact event curves) and the
+cooperative engine on the same start states per mechanism set, unmerged and merged
+(overlap:1). Every timed call follows a warm-up call (numba kernels compiled or loaded).
+Ratios: engine / today's imbibition (the issue's target: within 2x), geometry / build.
+The best of --repeat runs is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from granpore.invasion import cooperative_geometry, drainage, imbibition  # noqa: E402
+from granpore.network import build_network  # noqa: E402
+from granpore.network.merge import merge_pores  # noqa: E402
+from granpore.network.testing import random_packing  # noqa: E402
+
+
+def best(fun, repeat):
+    t = np.inf
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fun()
+        t = min(t, time.perf_counter() - t0)
+    return out, t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=4000)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    n = 300 if a.quick else a.n
+    small = random_packing(60, porosity=0.40, mean_radius=1e-4, seed=2)
+    wnet = build_network(small, pore_radius=True)                      # warm-up: compile
+    wg = cooperative_geometry(wnet, small)
+    imbibition(wnet, cooperative="all", geometry=wg, initial=drainage(wnet))
+    pk = random_packing(n, porosity=0.40, mean_radius=1e-4, seed=1)
+    net, t_build = best(lambda: build_network(pk, pore_radius=True), 1)
+    geo, t_geo = best(lambda: cooperative_geometry(net, pk), 1)
+    merged = merge_pores(net, "overlap:1", packing=pk)
+    geo_m, t_geo_m = best(lambda: cooperative_geometry(merged, pk, unit_geometry=geo), a.repeat)
+    print(f"{n} spheres: {net.n_pores} units, {net.n_throats} throats; merged "
+          f"{merged.n_pores} pores")
+    print(f"build_network            {t_build:8.3f} s")
+    print(f"cooperative geometry     {t_geo:8.3f} s  = {t_geo / t_build:6.1f} x build  "
+          f"(parts: " + ", ".join(f"{k} {v:.2f}" for k, v in geo.timings.items()) + ")")
+    print(f"  merged, reused         {t_geo_m:8.4f} s")
+    print(f"{'network':9s} {'process':9s} {'mechanisms':10s} {'time [s]':>9s} "
+          f"{'x today':>8s} {'S_max':>7s} {'snap-off':>8s} {'by (c)':>6s}")
+    for label, nw, g in (("unit", net, geo), ("merged", merged, geo_m)):
+        dr = drainage(nw)
+        for proc, init in (("primary", None), ("main", dr)):
+            base, t_base = best(lambda nw=nw, init=init: imbibition(nw, initial=init),
+                                a.repeat)
+            print(f"{label:9s} {proc:9s} {'today':10s} {t_base:9.4f} {1.0:8.2f} "
+                  f"{base.s_max:7.3f}")
+            for mech in ("c", "d", "all"):
+                c, t = best(lambda nw=nw, init=init, g=g, mech=mech: imbibition(
+                    nw, initial=init, cooperative=mech, geometry=g), a.repeat)
+                print(f"{label:9s} {proc:9s} {mech:10s} {t:9.4f} {t / t_base:8.2f} "
+                      f"{c.s_max:7.3f} {c.stats['snap_off']:8d} {c.stats['filled_by_c']:6d}")
+
+
+if __name__ == "__main__":
+    main()
