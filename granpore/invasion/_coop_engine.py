@@ -291,6 +291,13 @@ def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trappe
     module docstring). vis/grp/nxt/buf are per-pore scratch arrays, parent/head/tail/live
     per-seed ones (at least ns + 1 long); stamp is new per call. Returns the number of
     pores expanded."""
+    distinct = 0
+    for i in range(ns):                  # one seed: every piece holds a seed, so one piece
+        if seeds[i] != seeds[0]:
+            distinct = 1
+            break
+    if distinct == 0:
+        return 0
     topg = ns
     for i in range(ns + 1):
         parent[i] = i
