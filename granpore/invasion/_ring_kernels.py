@@ -53,17 +53,57 @@ def ring_state_scalar(R1, R2, d, r1, c, sn):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _r2_kappa(R1, R2, d, r1, c):
+    """(r2, kappa) of `ring_state_scalar` (the same expressions), without the filling
+    angles."""
+    diff = (R1 - R2) * (R1 + R2 + 2.0 * r1 * c)
+    xc = (d * d + diff) / (2.0 * d)
+    qr = R1 * R1 + 2.0 * R1 * r1 * c - xc * xc
+    qsq = r1 * r1 + qr
+    q = math.sqrt(qsq) if qsq >= 0 else NAN
+    r2 = qr / (q + r1)
+    return r2, 1.0 / r1 - 1.0 / r2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _at_f(u, R1, R2, d, c, sn, sc, ks):
-    r2, k, _, _ = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    r2, k = _r2_kappa(R1, R2, d, math.exp(u), c)
     if not r2 > 0:
         k = -np.inf
     return math.asinh(k * sc) - ks
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _h_dh(u, R1, R2, d, c, sc, ks):
+    """h(u) = asinh(kappa(u) sc) - ks of `_at_f` (the same expressions, so the same value)
+    and its derivative dh/du, u = log r1 (analytic: dkappa/dr1 = -1/r1^2 + r2'/r2^2 with
+    r2 = qr / (q + r1) differentiated without cancellation)."""
+    r1 = math.exp(u)
+    diff = (R1 - R2) * (R1 + R2 + 2.0 * r1 * c)
+    xc = (d * d + diff) / (2.0 * d)
+    qr = R1 * R1 + 2.0 * R1 * r1 * c - xc * xc
+    qsq = r1 * r1 + qr
+    q = math.sqrt(qsq) if qsq >= 0 else NAN
+    r2 = qr / (q + r1)
+    k = 1.0 / r1 - 1.0 / r2
+    if not r2 > 0:
+        return -np.inf, NAN
+    ksc = k * sc
+    h = math.asinh(ksc) - ks
+    dxc = (R1 - R2) * c / d
+    dq = (r1 + R1 * c - xc * dxc) / q
+    dqr = 2.0 * R1 * c - 2.0 * xc * dxc
+    qp = q + r1
+    dr2 = (dqr * qp - qr * (dq + 1.0)) / (qp * qp)
+    dk = -1.0 / (r1 * r1) + dr2 / (r2 * r2)
+    return h, sc * r1 * dk / math.hypot(1.0, ksc)
+
+
 @njit(cache=True, error_model="numpy")
-def ring_at_scalar(kappa, E, ut, at):
-    """(r1, beta1, beta2) of the ring at curvature kappa on one edge (`_EdgeRings.at` with
-    strict=False: NaN where kappa > kappa_max, kappa <= kappa_inf or kappa is NaN)."""
+def _ring_at_illinois(kappa, E, ut, at):
+    """`ring_at_scalar` by the Illinois steps of `ring_geometry._illinois` from the table's
+    bracket (the former kernel): the fallback where the bracket has no sign change or the
+    Newton steps do not settle."""
     R1, R2, d, c, sn, kmax, kinf = E[0], E[1], E[2], E[3], E[4], E[5], E[6]
     if math.isnan(kappa) or not kappa > kinf or kappa > kmax:
         return NAN, NAN, NAN
@@ -99,6 +139,70 @@ def ring_at_scalar(kappa, E, ut, at):
         if not hopeless and (abs(b - a) <= TOL_U * (1.0 + abs(b)) or abs(fx) <= FTOL_U):
             break
     r1 = math.exp(b)
+    _, _, beta1, beta2 = ring_state_scalar(R1, R2, d, r1, c, sn)
+    return r1, beta1, beta2
+
+
+
+NEWTON_STEPS = 40      # safeguarded Newton steps of the inversion before falling back
+NEWTON_TOL = 1e-11     # a step below this (relative to 1 + |u|) is the last one taken
+
+
+@njit(cache=True, error_model="numpy")
+def ring_at_scalar(kappa, E, ut, at):
+    """(r1, beta1, beta2) of the ring at curvature kappa on one edge (`_EdgeRings.at` with
+    strict=False: NaN where kappa > kappa_max, kappa <= kappa_inf or kappa is NaN).
+
+    The root of asinh(kappa(u) (R1 + R2)) = asinh(kappa (R1 + R2)) in u = log r1, bracketed
+    by the table cell (as the numpy reference), found by Newton steps with the analytic
+    derivative (`_h_dh`) from the cell's secant point (from the table's values), kept inside
+    the bracket (bisection where a step leaves it); once a step is below NEWTON_TOL it is
+    taken and the iteration ends (quadratic convergence: the root to rounding). Where kappa
+    lies outside the table, or the steps do not settle, `_ring_at_illinois` (the former
+    kernel)."""
+    R1, R2, d, c, sn, kmax, kinf = E[0], E[1], E[2], E[3], E[4], E[5], E[6]
+    if math.isnan(kappa) or not kappa > kinf or kappa > kmax:
+        return NAN, NAN, NAN
+    sc = R1 + R2
+    ks = math.asinh(kappa * sc)
+    G = at.shape[0]
+    cnt = 0
+    for i in range(G):
+        if at[i] >= ks:
+            cnt += 1
+    if cnt == 0 or cnt == G:
+        return _ring_at_illinois(kappa, E, ut, at)      # kappa outside the table
+    j = min(cnt - 1, G - 2)
+    a = ut[j]
+    b = ut[j + 1]
+    # the table's values as the cell's end values (at[j] >= ks > at[j + 1]): no evaluation
+    fa = at[j] - ks
+    fb = at[j + 1] - ks
+    den = fb - fa
+    x = b - fb * (b - a) / den if den != 0 else 0.5 * (a + b)
+    if not (math.isfinite(x) and x >= min(a, b) and x <= max(a, b)):
+        x = 0.5 * (a + b)
+    done = False
+    for _ in range(NEWTON_STEPS):
+        fx, dfx = _h_dh(x, R1, R2, d, c, sc, ks)
+        if fx == 0:
+            done = True
+            break
+        if _sign(fx) == _sign(fa):
+            a, fa = x, fx
+        else:
+            b, fb = x, fx
+        xn = x - fx / dfx
+        if not (math.isfinite(xn) and xn >= min(a, b) and xn <= max(a, b)):
+            xn = 0.5 * (a + b)
+        small = abs(xn - x) <= NEWTON_TOL * (1.0 + abs(x))
+        x = xn
+        if small:
+            done = True
+            break
+    if not done:
+        return _ring_at_illinois(kappa, E, ut, at)
+    r1 = math.exp(x)
     _, _, beta1, beta2 = ring_state_scalar(R1, R2, d, r1, c, sn)
     return r1, beta1, beta2
 
@@ -149,18 +253,69 @@ def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
     return g
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_cell_scan(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc,
+                     first_c):
+    """(first, g(first - 1), g(first)): the first scan point from the top (fractions t of
+    [s_hi, s_lo]) where the gap is <= 0 (-1: none), and the gap at it and the one before."""
+    g_prev = NAN
+    for i in range(t.shape[0]):
+        x = s_hi + (s_lo - s_hi) * t[i]
+        gi = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        if gi <= 0:
+            return i, g_prev, gi
+        g_prev = gi
+    return -1, NAN, NAN
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_cell_bisect(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc,
+                       first_c):
+    """`_first_cell_scan` for a gap that falls monotonically along the scan: the top point,
+    the bottom point and the second point (where most roots lie: just below a gap limit),
+    then bisection over the point indices."""
+    n = t.shape[0]
+    x = s_hi + (s_lo - s_hi) * t[0]
+    g0 = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+    if g0 <= 0:
+        return 0, NAN, g0
+    x = s_hi + (s_lo - s_hi) * t[n - 1]
+    g_hi = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+    if g_hi > 0:
+        return -1, NAN, NAN
+    lo, g_lo, hi = 0, g0, n - 1      # g(lo) > 0 >= g(hi)
+    if n > 2:
+        x = s_hi + (s_lo - s_hi) * t[1]
+        g1 = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        if g1 <= 0:
+            return 1, g0, g1
+        lo, g_lo = 1, g1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        x = s_hi + (s_lo - s_hi) * t[mid]
+        gm = _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        if gm <= 0:
+            hi, g_hi = mid, gm
+        else:
+            lo, g_lo = mid, gm
+    return hi, g_lo, g_hi
+
+
 @njit(cache=True, error_model="numpy")
-def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi, t, ok):
+def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi, t, ok,
+                monotone):
     """(M,) `ring_geometry._root_in_kappa` of the gap `_gap(mode, ...)` for M elements: the
     first curvature below k_hi where the gap reaches 0 (scan of asinh(kappa/scale) at the
     fractions t from the top, Illinois in the first cell with a sign change); k_hi where the
     gap is <= 0 at k_hi, NaN where it stays positive down to k_lo or where not ok.
     P (M, K) the per-element parameters of `_gap`; E (M, 6, 7), UT, AT (M, 6, G) the ring
     families, eb, ec the edges of the rings, first_b / first_c whether the sphere is the
-    edge's first."""
+    edge's first. monotone: the gap falls monotonically along the scan (the ring merger:
+    the filling angles grow as kappa falls), so the first cell with a sign change is the
+    only one and is found by bisection over the scan points (`_first_cell_bisect`) instead
+    of the scan from the top (`_first_cell_scan`); the same cell, fewer evaluations."""
     M = scale.shape[0]
     out = np.empty(M)
-    n_scan = t.shape[0]
     for m in range(M):
         if not ok[m]:
             out[m] = NAN
@@ -171,12 +326,12 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
         Ec, utc, atc = E[m, ec], UT[m, ec], AT[m, ec]
         s_hi = math.asinh(k_hi[m] / sc_)
         s_lo = math.asinh(k_lo[m] / sc_)
-        first = -1
-        for i in range(n_scan):
-            x = s_hi + (s_lo - s_hi) * t[i]
-            if _gap(mode, x, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c) <= 0:
-                first = i
-                break
+        if monotone:
+            first, fa, fb = _first_cell_bisect(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb,
+                                               first_b, Ec, utc, atc, first_c)
+        else:
+            first, fa, fb = _first_cell_scan(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb,
+                                             first_b, Ec, utc, atc, first_c)
         if first < 0:
             out[m] = NAN
             continue
@@ -185,9 +340,8 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
             continue
         a = s_hi + (s_lo - s_hi) * t[first - 1]
         b = s_hi + (s_lo - s_hi) * t[first]
-        # Illinois, as ring_geometry._illinois (n=60), to full convergence
-        fa = _gap(mode, a, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
-        fb = _gap(mode, b, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+        # Illinois, as ring_geometry._illinois (n=60), to full convergence (fa, fb: the gap
+        # at a and b, from the scan)
         side = 0
         hopeless = not (_sign(fa) * _sign(fb) < 0)
         for _ in range(60):
@@ -220,17 +374,131 @@ def _valid(R1, R2, d, u, c, sn, th):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _kappa_valid(R1, R2, d, u, c, sn):
-    r2, k, _, _ = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
+    r2, k = _r2_kappa(R1, R2, d, math.exp(u), c)
     return k if r2 > 0 else -np.inf
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i):
+    """(valid, kappa) at grid point i (log r1 = ls + g[i]), as the scan of the numpy
+    reference tests it."""
+    r2, k, b1, b2 = ring_state_scalar(a1, a2, dd, math.exp(ls + g[i]), c_, s_)
+    return (r2 > 0 and b1 + t_ < HALF_PI and b2 + t_ < HALF_PI and math.isfinite(k)), k
+
+
 @njit(cache=True, error_model="numpy")
-def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol):
+def _grid_run_fine(a1, a2, dd, t_, c_, s_, ls, g):
+    """(i0, i1, j, anyok): the first valid run [i0, i1] of the whole grid, the first point
+    of its largest curvature j, whether any point is valid (i0 = 0, i1 = G - 1, j = 0 if
+    none): every point up to the run's end evaluated (the former scan)."""
+    G = g.shape[0]
+    i0 = -1
+    i1 = G - 1
+    j = 0
+    kbest = -np.inf
+    for i in range(G):
+        v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+        if v:
+            if i0 < 0:
+                i0 = i
+            if k > kbest:
+                kbest = k
+                j = i
+        elif i0 >= 0:
+            i1 = i - 1
+            break
+    if i0 < 0:
+        return 0, G - 1, 0, False
+    return i0, i1, j, True
+
+
+@njit(cache=True, error_model="numpy")
+def _grid_run(a1, a2, dd, t_, c_, s_, ls, g, stride, gapped):
+    """`_grid_run_fine` from every stride-th grid point (and the last), the fine points
+    evaluated only where the coarse ones change: between the last invalid and the first
+    valid coarse point (the run's start i0), between the last valid and the next invalid
+    one (its end i1), and, on a gapped edge, around the coarse point of the largest
+    curvature (j; elsewhere j is not used and returned as i0). The same (i0, i1, j) as the
+    whole grid where the valid points form one interval on the grid and the curvature has
+    one maximum along it (the ring family: the neck opens once, beta + theta reaches 90
+    degrees once; kappa rises to kappa_max and then falls); where no coarse point is
+    valid, the whole grid (`_grid_run_fine`). stride = 1 is the whole grid."""
+    G = g.shape[0]
+    prev = -1                    # the last coarse point before the first valid one
+    ic = -1
+    i = 0
+    kbest = -np.inf
+    while True:
+        v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+        if v:
+            ic = i
+            kbest = k
+            break
+        prev = i
+        if i == G - 1:
+            break
+        i = min(i + stride, G - 1)
+    if ic < 0:
+        return _grid_run_fine(a1, a2, dd, t_, c_, s_, ls, g)
+    # the run's start: the first valid fine point after prev
+    i0 = ic
+    for i in range(prev + 1, ic):
+        v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+        if v:
+            i0 = i
+            break
+    # the run's end: coarse points on from ic, then the fine ones after the last valid
+    jc = ic
+    last = ic
+    nxt = -1
+    i = ic
+    while i < G - 1:
+        i = min(i + stride, G - 1)
+        v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+        if not v:
+            nxt = i
+            break
+        last = i
+        if k > kbest:
+            kbest = k
+            jc = i
+    i1 = G - 1 if nxt < 0 else nxt - 1
+    for i in range(last + 1, i1 + 1):
+        v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+        if not v:
+            i1 = i - 1
+            break
+    if not gapped:
+        return i0, i1, i0, True
+    # the largest curvature: the fine points around the best coarse one (and the ends)
+    lo = max(i0, jc - stride)
+    hi = min(i1, jc + stride)
+    j = lo
+    kbest = -np.inf
+    for i in range(lo, hi + 1):
+        v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+        if k > kbest:
+            kbest = k
+            j = i
+    for i in (i0, i1):
+        if i < lo or i > hi:
+            v, k = _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i)
+            if k > kbest or (k == kbest and i < j):
+                kbest = k
+                j = i
+    return i0, i1, j, True
+
+
+@njit(cache=True, error_model="numpy")
+def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol, stride):
     """`ring_geometry._EdgeRings._scan` per edge: the first valid run of the log grid
-    log(r1 / (R1 + R2)) = g, its ends refined by 70 bisection steps, the largest curvature
+    log(r1 / (R1 + R2)) = g (`_grid_run`: every stride-th point, then the fine points where
+    the coarse ones change), its ends refined by 70 bisection steps, the largest curvature
     by 90 golden-section steps (the counts of the numpy reference; a bisection stops early
-    once its midpoint no longer moves, which leaves its result unchanged). Returns log_lo,
-    log_hi (= u_end), kappa_max, kappa_inf, gapped (arrays of len(R1))."""
+    once its midpoint no longer moves, which leaves its result unchanged; a refinement
+    whose result is not used -- the run's start on a gapped edge, the largest curvature on
+    a touching or overlapping one -- is skipped). Returns log_lo, log_hi (= u_end),
+    kappa_max, kappa_inf, gapped (arrays of len(R1))."""
     n = R1.shape[0]
     G = g.shape[0]
     log_lo = np.empty(n)
@@ -244,27 +512,11 @@ def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol):
         s = a1 + a2
         gapped = dd - s > contact_tol * s
         ls = math.log(s)
-        i0 = -1
-        i1 = G - 1
-        j = 0
-        kbest = -np.inf
-        for i in range(G):
-            r2, k, b1, b2 = ring_state_scalar(a1, a2, dd, math.exp(ls + g[i]), c_, s_)
-            if r2 > 0 and b1 + t_ < HALF_PI and b2 + t_ < HALF_PI and math.isfinite(k):
-                if i0 < 0:
-                    i0 = i
-                if k > kbest:
-                    kbest = k
-                    j = i
-            elif i0 >= 0:
-                i1 = i - 1
-                break
-        anyok = i0 >= 0
-        if not anyok:
-            i0 = 0
-        # start of the run: bisection of "not valid" between U[i0-1] and U[i0]
+        i0, i1, j, anyok = _grid_run(a1, a2, dd, t_, c_, s_, ls, g, stride, gapped)
+        # start of the run: bisection of "not valid" between U[i0-1] and U[i0] (used by a
+        # gapped edge only where the largest curvature is at the run's first point)
         u_first = ls + g[i0]
-        if i0 > 0:
+        if i0 > 0 and (not gapped or j <= i0):
             lo = ls + g[i0 - 1]
             hi = u_first
             for _ in range(70):
@@ -293,25 +545,27 @@ def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol):
             u_end = 0.5 * (lo + hi)
         else:
             u_end = u_last
-        # golden section for the largest curvature around grid point j
-        lo = max(ls + g[max(j - 1, 0)], u_start)
-        hi = min(ls + g[min(j + 1, G - 1)], u_end)
-        x1 = hi - gr * (hi - lo)
-        x2 = lo + gr * (hi - lo)
-        f1 = _kappa_valid(a1, a2, dd, x1, c_, s_)
-        f2 = _kappa_valid(a1, a2, dd, x2, c_, s_)
-        for _ in range(90):
-            if f1 > f2:
-                hi = x2
-                xn = hi - gr * (hi - lo)
-                fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
-                x2, f2, x1, f1 = x1, f1, xn, fn
-            else:
-                lo = x1
-                xn = lo + gr * (hi - lo)
-                fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
-                x2, f2, x1, f1 = xn, fn, x2, f2
-        um = 0.5 * (lo + hi)
+        # golden section for the largest curvature around grid point j (gapped edges)
+        um = NAN
+        if gapped:
+            lo = max(ls + g[max(j - 1, 0)], u_start)
+            hi = min(ls + g[min(j + 1, G - 1)], u_end)
+            x1 = hi - gr * (hi - lo)
+            x2 = lo + gr * (hi - lo)
+            f1 = _kappa_valid(a1, a2, dd, x1, c_, s_)
+            f2 = _kappa_valid(a1, a2, dd, x2, c_, s_)
+            for _ in range(90):
+                if f1 > f2:
+                    hi = x2
+                    xn = hi - gr * (hi - lo)
+                    fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
+                    x2, f2, x1, f1 = x1, f1, xn, fn
+                else:
+                    lo = x1
+                    xn = lo + gr * (hi - lo)
+                    fn = _kappa_valid(a1, a2, dd, xn, c_, s_)
+                    x2, f2, x1, f1 = xn, fn, x2, f2
+            um = 0.5 * (lo + hi)
         if gapped:
             log_lo[e] = um
         elif i0 > 0:
@@ -325,3 +579,18 @@ def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol):
         u_end_o[e] = u_end
         gapped_o[e] = gapped
     return log_lo, u_end_o, kmax_o, kinf_o, gapped_o
+
+
+@njit(cache=True, error_model="numpy")
+def branch_table_kernel(R1, R2, d, c, u_table):
+    """(n, G) asinh(kappa (R1 + R2)) of the ring family along the table u_table (n, G) of
+    log r1, kappa -inf where the neck is closed: `_EdgeRings`'s table of inversion
+    brackets."""
+    n, G = u_table.shape
+    out = np.empty((n, G))
+    for e in range(n):
+        sc = R1[e] + R2[e]
+        for i in range(G):
+            r2, k = _r2_kappa(R1[e], R2[e], d[e], math.exp(u_table[e, i]), c[e])
+            out[e, i] = math.asinh(k * sc) if r2 > 0 else -np.inf
+    return out

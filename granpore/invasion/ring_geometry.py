@@ -275,6 +275,7 @@ class _EdgeRings:
     curvature at r1_end). Found by a scan of a log grid of r1, then refined."""
 
     GRID = 384
+    STRIDE = 8      # the compiled scan evaluates every STRIDE-th grid point first
     TABLE = 48
 
     def __init__(self, R1, R2, d, theta, reference=False):
@@ -298,11 +299,20 @@ class _EdgeRings:
         # table of asinh(kappa (R1 + R2)) along the branch: brackets for the inverse
         t = np.linspace(0.0, 1.0, self.TABLE)
         self.u_table = self.log_lo[..., None] + (self.log_hi - self.log_lo)[..., None] * t
-        with np.errstate(invalid="ignore"):
-            k = _kappa_valid(ring_state(self.R1[..., None], self.R2[..., None],
-                                        self.d[..., None], np.exp(self.u_table),
-                                        self.theta[..., None]))
-        self.a_table = np.arcsinh(k * (self.R1 + self.R2)[..., None])
+        if reference:
+            with np.errstate(invalid="ignore"):
+                k = _kappa_valid(ring_state(self.R1[..., None], self.R2[..., None],
+                                            self.d[..., None], np.exp(self.u_table),
+                                            self.theta[..., None]))
+            self.a_table = np.arcsinh(k * (self.R1 + self.R2)[..., None])
+        else:
+            from ._ring_kernels import branch_table_kernel
+
+            self.a_table = branch_table_kernel(
+                *(np.ascontiguousarray(v, dtype=np.float64).ravel()
+                  for v in (self.R1, self.R2, self.d, np.cos(self.theta))),
+                np.ascontiguousarray(self.u_table.reshape(n, self.TABLE))).reshape(
+                    shape + (self.TABLE,))
 
     @classmethod
     def _scan(cls, R1, R2, d, th):
@@ -314,7 +324,8 @@ class _EdgeRings:
         sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
         g = np.linspace(np.log(1e-13), np.log(_R1_SPAN), cls.GRID)       # log(r1 / s)
         return edge_scan_kernel(*(np.ascontiguousarray(v, dtype=np.float64)
-                                  for v in (R1, R2, d, th, c, sn)), g, _CONTACT_TOL)
+                                  for v in (R1, R2, d, th, c, sn)), g, _CONTACT_TOL,
+                                cls.STRIDE)
 
     @classmethod
     def _scan_reference(cls, R1, R2, d, th):
@@ -750,7 +761,7 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
             MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
             EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
             np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
-            np.ones(len(X), bool))
+            np.ones(len(X), bool), True)
     return out
 
 
@@ -817,7 +828,7 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
                 MENISCUS_RING, np.ascontiguousarray(P), E, UT, AT, e, e,
                 EDGES[e][0] == k, EDGES[e][0] == k, np.ascontiguousarray(1.0 / R[:, k]),
                 np.ascontiguousarray(np.where(ok, ka, 1.0)),
-                np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok)
+                np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok, False)
     return out
 
 
