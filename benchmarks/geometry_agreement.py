@@ -36,8 +36,8 @@ def parts(n: int) -> dict[str, np.ndarray]:
     net = build_network(pk)
     X, R, ok = rg.unit_spheres(net, pk)
     X, R = X[ok], R[ok]
-    out = {}
     Rm = float(np.mean(R))
+    out = {"kappa scale": np.array(1.0 / Rm)}
     for deg in (0.0, 20.0):
         th = np.radians(deg)
         tag = f"theta{deg:g}"
@@ -72,13 +72,15 @@ def main() -> None:
     a = ap.parse_args()
     new = parts(a.n)
     if a.save:
-        np.savez_compressed(a.save, **new)
+        np.savez_compressed(a.save, **new)   # the file is written for comparison only
         print(f"saved {len(new)} arrays to {a.save}")
         return
     old = dict(np.load(a.compare))
     worst = 0.0
     groups: dict[str, tuple[bool, float]] = {}
     for name, v_old in old.items():
+        if name == "kappa scale":
+            continue
         v_new = new[name]
         same = (v_new.shape == v_old.shape
                 and np.array_equal(np.isnan(v_new), np.isnan(v_old))
@@ -87,16 +89,22 @@ def main() -> None:
         d = np.abs(v_new[f] - v_old[f])
         s = np.abs(v_old[f])
         rel = float(np.max(np.where(d == 0, 0.0, d / np.maximum(s, 1e-300)))) if f.any() else 0.0
+        # curvatures [1/m] also against the scale 1 / R (a root near kappa = 0 is fixed
+        # only to rounding of asinh(kappa R), not relative to itself)
+        cv = "(" in name or "families kappa" in name or "limits" in name
+        rel_s = (float(np.max(d / np.maximum(s, old["kappa scale"]))) if cv and f.any()
+                 else rel)
         key = " ".join(w for w in name.split()
                        if not (w.startswith("edge") and w[4:].isdigit())
                        and not (w.startswith("k") and w[1:2] in "-0123456789" and len(w) > 1))
-        s0, r0 = groups.get(key, (True, 0.0))
-        groups[key] = (s0 and same, max(r0, rel))
+        s0, r0, q0 = groups.get(key, (True, 0.0, 0.0))
+        groups[key] = (s0 and same, max(r0, rel), max(q0, rel_s))
         worst = max(worst, rel)
-    for key, (same, rel) in groups.items():
-        print(f"{key:40s} same NaN/inf pattern {same!s:5s}  largest relative difference "
-              f"{rel:.1e}")
-    print(f"all parts: identical patterns {all(s for s, _ in groups.values())}, "
+    print(f"{'part':36s} {'same NaN/inf':>12s} {'largest rel. diff':>18s} "
+          f"{'(kappa: vs max(|kappa|, 1/R))':>30s}")
+    for key, (same, rel, rel_s) in groups.items():
+        print(f"{key:36s} {same!s:>12s} {rel:18.1e} {rel_s:30.1e}")
+    print(f"all parts: identical patterns {all(g[0] for g in groups.values())}, "
           f"largest relative difference {worst:.1e}")
 
 

@@ -207,6 +207,31 @@ def ring_at_scalar(kappa, E, ut, at):
     return r1, beta1, beta2
 
 
+@njit(cache=True, error_model="numpy")
+def ring_beta_slopes(R1, R2, d, r1, c, sn):
+    """(dbeta1/dkappa, dbeta2/dkappa) [m] of the ring of meridian radius r1 along its family
+    (analytic: d/dr1 of `ring_state_scalar`'s filling angles over dkappa/dr1)."""
+    diff = (R1 - R2) * (R1 + R2 + 2.0 * r1 * c)
+    xc = (d * d + diff) / (2.0 * d)
+    qr = R1 * R1 + 2.0 * R1 * r1 * c - xc * xc
+    qsq = r1 * r1 + qr
+    q = math.sqrt(qsq) if qsq >= 0 else NAN
+    r2 = qr / (q + r1)
+    dxc = (R1 - R2) * c / d
+    dq = (r1 + R1 * c - xc * dxc) / q
+    dqr = 2.0 * R1 * c - 2.0 * xc * dxc
+    qp = q + r1
+    dr2 = (dqr * qp - qr * (dq + 1.0)) / (qp * qp)
+    dk = -1.0 / (r1 * r1) + dr2 / (r2 * r2)
+    x2 = d - xc
+    s1 = r1 * sn
+    w1 = R1 + r1 * c
+    w2 = R2 + r1 * c
+    db1 = (xc * dq - q * dxc) / (xc * xc + q * q) - sn * R1 / (s1 * s1 + w1 * w1)
+    db2 = (x2 * dq + q * dxc) / (x2 * x2 + q * q) - sn * R2 / (s1 * s1 + w2 * w2)
+    return db1 / dk, db2 / dk
+
+
 MERGER, MENISCUS_RING = 0, 1   # the criterion a root kernel solves for
 
 
@@ -251,6 +276,68 @@ def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
     if g == -np.inf:
         return -1.0
     return g
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _merger_gap_slope(s, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
+    """(g, dg/ds) of the MERGER gap of `_gap` (the same g) and its slope in s
+    (-(dbeta_b/dkappa + dbeta_c/dkappa) dkappa/ds; NaN where g is not finite)."""
+    k = scale * math.sinh(s)
+    rb, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+    beta_b = b1 if first_b else b2
+    rc, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
+    beta_c = c1 if first_c else c2
+    g = alpha - beta_b - beta_c
+    if math.isnan(g) or g == np.inf:
+        return 1.0, NAN
+    if g == -np.inf:
+        return -1.0, NAN
+    sb1, sb2 = ring_beta_slopes(Eb[0], Eb[1], Eb[2], rb, Eb[3], Eb[4])
+    sc1, sc2 = ring_beta_slopes(Ec[0], Ec[1], Ec[2], rc, Ec[3], Ec[4])
+    dg = -((sb1 if first_b else sb2) + (sc1 if first_c else sc2)) * scale * math.cosh(s)
+    return g, dg
+
+
+ROOT_NEWTON_STEPS = 30   # Newton steps of the merger root before falling back to Illinois
+ROOT_NEWTON_TOL = 1e-9   # a step below this (relative to |s|, + 4e-16) is the last one
+
+
+@njit(cache=True, error_model="numpy")
+def _merger_newton(a, b, fa, fb, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc,
+                   first_c):
+    """(converged, s): the root of the MERGER gap in the scan cell [a, b] (g(a) > 0 >= g(b))
+    by Newton steps in s with the analytic slope (`_merger_gap_slope`), from the cell's
+    secant point, kept inside the bracket (bisection where a step leaves it); a Newton step
+    below ROOT_NEWTON_TOL is taken and ends the iteration (quadratic convergence: the root
+    to rounding). converged False: use the Illinois steps instead."""
+    den = fb - fa
+    x = b - fb * (b - a) / den if den != 0 else 0.5 * (a + b)
+    if not (math.isfinite(x) and x >= min(a, b) and x <= max(a, b)):
+        x = 0.5 * (a + b)
+    f_prev = np.inf
+    slow = 0
+    for _ in range(ROOT_NEWTON_STEPS):
+        fx, dfx = _merger_gap_slope(x, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc,
+                                    first_c)
+        if fx == 0:
+            return True, x
+        if abs(fx) > 0.5 * f_prev:      # not converging quadratically: leave it to Illinois
+            slow += 1
+            if slow == 3:
+                return False, NAN
+        f_prev = abs(fx)
+        if _sign(fx) == _sign(fa):
+            a, fa = x, fx
+        else:
+            b, fb = x, fx
+        xn = x - fx / dfx
+        if math.isfinite(xn) and xn >= min(a, b) and xn <= max(a, b):
+            if abs(xn - x) <= ROOT_NEWTON_TOL * abs(x) + 4e-16:
+                return True, xn
+            x = xn
+        else:
+            x = 0.5 * (a + b)
+    return False, NAN
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -340,6 +427,33 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
             continue
         a = s_hi + (s_lo - s_hi) * t[first - 1]
         b = s_hi + (s_lo - s_hi) * t[first]
+        if mode == MERGER:
+            a0, fa0 = a, fa
+            kcap = min(Eb[5], Ec[5])
+            if sc_ * math.sinh(a) > kcap:
+                # no ring at the cell's top (a gap limit inside the cell): the gap jumps
+                # there from the nan_to_num 1 to its value below; bisect the jump in s
+                # (a comparison, no inversion) and start from just below it
+                lo, hi = a, b
+                for _ in range(200):
+                    mid = 0.5 * (lo + hi)
+                    if mid == lo or mid == hi:
+                        break
+                    if sc_ * math.sinh(mid) > kcap:
+                        lo = mid
+                    else:
+                        hi = mid
+                ge = _gap(mode, hi, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
+                if ge <= 0:                 # the interfaces touch as soon as both exist
+                    out[m] = sc_ * math.sinh(hi)
+                    continue
+                a, fa = hi, ge
+            conv, x = _merger_newton(a, b, fa, fb, sc_, p[0], Eb, utb, atb, first_b, Ec,
+                                     utc, atc, first_c)
+            if conv:
+                out[m] = sc_ * math.sinh(x)
+                continue
+            a, fa = a0, fa0
         # Illinois, as ring_geometry._illinois (n=60), to full convergence (fa, fb: the gap
         # at a and b, from the scan)
         side = 0
