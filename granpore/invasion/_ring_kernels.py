@@ -232,7 +232,55 @@ def ring_beta_slopes(R1, R2, d, r1, c, sn):
     return db1 / dk, db2 / dk
 
 
-MERGER, MENISCUS_RING = 0, 1   # the criterion a root kernel solves for
+MERGER, MENISCUS_RING, MENISCUS_MENISCUS = 0, 1, 2   # the criterion a root kernel solves for
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _centre(p, o, rho):
+    """Centre of the face meniscus of radius rho (`ring_geometry.face_meniscus_centre`)
+    from the face's parameters p[o:o + 20] = (S0, e1, e2, n (3 each), X0, X1, Y0, Y1, z0,
+    z1, z2, side sign)."""
+    X = p[o + 12] + rho * p[o + 13]
+    Y = p[o + 14] + rho * p[o + 15]
+    Z2 = p[o + 16] + p[o + 17] * rho + p[o + 18] * rho * rho
+    Z = math.sqrt(Z2) if Z2 >= 0 else NAN
+    sZ = p[o + 19] * Z
+    return (p[o] + X * p[o + 3] + Y * p[o + 6] + sZ * p[o + 9],
+            p[o + 1] + X * p[o + 4] + Y * p[o + 7] + sZ * p[o + 10],
+            p[o + 2] + X * p[o + 5] + Y * p[o + 8] + sZ * p[o + 11])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _angle3(vx, vy, vz, wx, wy, wz):
+    """Angle [rad] between two vectors, atan2(|v x w|, v . w) (`ring_geometry._angle`)."""
+    cx = vy * wz - vz * wy
+    cy = vz * wx - vx * wz
+    cz = vx * wy - vy * wx
+    return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _meniscus_part(k, p):
+    """angle(C - X_k, X_f - X_k) - omega_k of the MENISCUS_RING gap at kappa = k (the gap
+    without the ring's filling angle; no inversion)."""
+    rho = 2.0 / k
+    X = p[12] + rho * p[13]
+    Y = p[14] + rho * p[15]
+    Z2 = p[16] + p[17] * rho + p[18] * rho * rho
+    Z = math.sqrt(Z2) if Z2 >= 0 else NAN
+    sZ = p[19] * Z
+    vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
+    vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
+    vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
+    wx = p[23] - p[20]
+    wy = p[24] - p[21]
+    wz = p[25] - p[22]
+    cx = vy * wz - vz * wy
+    cy = vz * wx - vx * wz
+    cz = vx * wy - vy * wx
+    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
+    om = math.atan2(rho * p[28], p[26] + rho * p[27])
+    return ang - om
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -243,7 +291,10 @@ def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
     MERGER: p = (alpha,); g = alpha - beta_a^(ab) - beta_a^(ac) (rings on edges b, c).
     MENISCUS_RING: p = (S0, e1, e2, n (3 each), X0, X1, Y0, Y1, z0, z1, z2, side sign,
     X_k, X_f (3 each), R_k, cos theta, sin theta); g = angle(C - X_k, X_f - X_k) - omega_k
-    - beta_k^(kf) (the ring on edge b)."""
+    - beta_k^(kf) (the ring on edge b).
+    MENISCUS_MENISCUS: p = (the 20 of face f, the 20 of face h (`_centre`), X_i, X_j
+    (3 each), R_i, R_j, cos theta, sin theta); g = min over s in (i, j) of
+    angle(C_f - X_s, C_h - X_s) - 2 omega_s (no rings; E, UT, AT are not used)."""
     k = scale * math.sinh(s)
     if mode == MERGER:
         _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
@@ -251,26 +302,23 @@ def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
         _, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
         beta_c = c1 if first_c else c2
         g = p[0] - beta_b - beta_c
+    elif mode == MENISCUS_RING:
+        _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+        g = _meniscus_part(k, p) - (b1 if first_b else b2)
     else:
         rho = 2.0 / k
-        X = p[12] + rho * p[13]
-        Y = p[14] + rho * p[15]
-        Z2 = p[16] + p[17] * rho + p[18] * rho * rho
-        Z = math.sqrt(Z2) if Z2 >= 0 else NAN
-        sZ = p[19] * Z
-        vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
-        vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
-        vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
-        wx = p[23] - p[20]
-        wy = p[24] - p[21]
-        wz = p[25] - p[22]
-        cx = vy * wz - vz * wy
-        cy = vz * wx - vx * wz
-        cz = vx * wy - vy * wx
-        ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
-        om = math.atan2(rho * p[28], p[26] + rho * p[27])
-        _, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
-        g = ang - om - (b1 if first_b else b2)
+        fx, fy, fz = _centre(p, 0, rho)
+        hx, hy, hz = _centre(p, 20, rho)
+        g = np.inf
+        for q in range(2):
+            o = 40 + 3 * q
+            sx, sy, sz = p[o], p[o + 1], p[o + 2]
+            ang = _angle3(fx - sx, fy - sy, fz - sz, hx - sx, hy - sy, hz - sz)
+            om = math.atan2(rho * p[49], p[46 + q] + rho * p[48])
+            gq = ang - 2.0 * om
+            g = gq if (math.isnan(gq) or gq < g or q == 0) else g
+            if math.isnan(g):
+                break
     if math.isnan(g) or g == np.inf:
         return 1.0
     if g == -np.inf:
@@ -279,37 +327,90 @@ def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _merger_gap_slope(s, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
-    """(g, dg/ds) of the MERGER gap of `_gap` (the same g) and its slope in s
-    (-(dbeta_b/dkappa + dbeta_c/dkappa) dkappa/ds; NaN where g is not finite)."""
+def _gap_slope(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
+    """(g, dg/ds): the gap of `_gap` (MERGER or MENISCUS_RING; the same g) and its slope in
+    s, analytic: the filling angles' (`ring_beta_slopes`) and, for MENISCUS_RING, the
+    meniscus's (its centre moves along X1 e1 + Y1 e2 + dZ/drho n as rho = 2 / kappa grows;
+    d atan2(|v x w|, v . w); d omega / d rho = sin(theta) R_k / D_k^2). NaN slope where g is
+    not finite (nan_to_num)."""
     k = scale * math.sinh(s)
-    rb, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
-    beta_b = b1 if first_b else b2
-    rc, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
-    beta_c = c1 if first_c else c2
-    g = alpha - beta_b - beta_c
-    if math.isnan(g) or g == np.inf:
-        return 1.0, NAN
-    if g == -np.inf:
-        return -1.0, NAN
-    sb1, sb2 = ring_beta_slopes(Eb[0], Eb[1], Eb[2], rb, Eb[3], Eb[4])
-    sc1, sc2 = ring_beta_slopes(Ec[0], Ec[1], Ec[2], rc, Ec[3], Ec[4])
-    dg = -((sb1 if first_b else sb2) + (sc1 if first_c else sc2)) * scale * math.cosh(s)
-    return g, dg
+    dk_ds = scale * math.cosh(s)
+    if mode == MERGER:
+        rb, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+        beta_b = b1 if first_b else b2
+        rc, c1, c2 = ring_at_scalar(k, Ec, utc, atc)
+        beta_c = c1 if first_c else c2
+        g = p[0] - beta_b - beta_c
+        if not math.isfinite(g):
+            return (1.0 if not g == -np.inf else -1.0), NAN
+        sb1, sb2 = ring_beta_slopes(Eb[0], Eb[1], Eb[2], rb, Eb[3], Eb[4])
+        sc1, sc2 = ring_beta_slopes(Ec[0], Ec[1], Ec[2], rc, Ec[3], Ec[4])
+        return g, -((sb1 if first_b else sb2) + (sc1 if first_c else sc2)) * dk_ds
+    rho = 2.0 / k
+    X = p[12] + rho * p[13]
+    Y = p[14] + rho * p[15]
+    Z2 = p[16] + p[17] * rho + p[18] * rho * rho
+    Z = math.sqrt(Z2) if Z2 >= 0 else NAN
+    sZ = p[19] * Z
+    vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
+    vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
+    vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
+    wx = p[23] - p[20]
+    wy = p[24] - p[21]
+    wz = p[25] - p[22]
+    cx = vy * wz - vz * wy
+    cy = vz * wx - vx * wz
+    cz = vx * wy - vy * wx
+    cr = math.sqrt(cx * cx + cy * cy + cz * cz)
+    dt = vx * wx + vy * wy + vz * wz
+    ang = math.atan2(cr, dt)
+    om = math.atan2(rho * p[28], p[26] + rho * p[27])
+    r1, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
+    g = ang - om - (b1 if first_b else b2)
+    if not math.isfinite(g):
+        return (1.0 if not g == -np.inf else -1.0), NAN
+    # d/drho of the meniscus terms
+    sdZ = p[19] * (p[17] + 2.0 * p[18] * rho) / (2.0 * Z)
+    ux = p[13] * p[3] + p[15] * p[6] + sdZ * p[9]
+    uy = p[13] * p[4] + p[15] * p[7] + sdZ * p[10]
+    uz = p[13] * p[5] + p[15] * p[8] + sdZ * p[11]
+    dcr = (cx * (uy * wz - uz * wy) + cy * (uz * wx - ux * wz) + cz * (ux * wy - uy * wx)) / cr
+    ddt = ux * wx + uy * wy + uz * wz
+    dang = (dt * dcr - cr * ddt) / (cr * cr + dt * dt)
+    w = p[26] + rho * p[27]
+    dom = p[28] * p[26] / (rho * p[28] * rho * p[28] + w * w)
+    sb1, sb2 = ring_beta_slopes(Eb[0], Eb[1], Eb[2], r1, Eb[3], Eb[4])
+    dg_dk = (dang - dom) * (-2.0 / (k * k)) - (sb1 if first_b else sb2)
+    return g, dg_dk * dk_ds
 
 
-ROOT_NEWTON_STEPS = 30   # Newton steps of the merger root before falling back to Illinois
+@njit(cache=True, error_model="numpy", inline="always")
+def _exists(mode, s, scale, p, Eb, Ec):
+    """Whether the interfaces of the gap exist at s (else `_gap` is the nan_to_num 1): the
+    rings (kappa_inf < kappa <= kappa_max) and, for MENISCUS_RING, the meniscus (Z^2 >= 0).
+    A comparison, no ring inversion."""
+    k = scale * math.sinh(s)
+    if not (k > Eb[6] and k <= Eb[5]):
+        return False
+    if mode == MERGER:
+        return k > Ec[6] and k <= Ec[5]
+    rho = 2.0 / k
+    return p[16] + p[17] * rho + p[18] * rho * rho >= 0
+
+
+ROOT_NEWTON_STEPS = 30   # Newton steps of a root in kappa before falling back to Illinois
 ROOT_NEWTON_TOL = 1e-9   # a step below this (relative to |s|, + 4e-16) is the last one
 
 
 @njit(cache=True, error_model="numpy")
-def _merger_newton(a, b, fa, fb, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc,
-                   first_c):
-    """(converged, s): the root of the MERGER gap in the scan cell [a, b] (g(a) > 0 >= g(b))
-    by Newton steps in s with the analytic slope (`_merger_gap_slope`), from the cell's
-    secant point, kept inside the bracket (bisection where a step leaves it); a Newton step
-    below ROOT_NEWTON_TOL is taken and ends the iteration (quadratic convergence: the root
-    to rounding). converged False: use the Illinois steps instead."""
+def _newton_root(mode, a, b, fa, fb, scale, p, Eb, utb, atb, first_b, Ec, utc, atc,
+                 first_c):
+    """(converged, s): the root of the gap (MERGER, MENISCUS_RING) in the scan cell [a, b]
+    (g(a) > 0 >= g(b)) by Newton steps in s with the analytic slope (`_gap_slope`), from the
+    cell's secant point, kept inside the bracket (bisection where a step leaves it); a
+    Newton step below ROOT_NEWTON_TOL is taken and ends the iteration (quadratic
+    convergence: the root to rounding). converged False (slow progress: a kink or a jump
+    in the cell; or no convergence): use the Illinois steps instead."""
     den = fb - fa
     x = b - fb * (b - a) / den if den != 0 else 0.5 * (a + b)
     if not (math.isfinite(x) and x >= min(a, b) and x <= max(a, b)):
@@ -317,11 +418,10 @@ def _merger_newton(a, b, fa, fb, scale, alpha, Eb, utb, atb, first_b, Ec, utc, a
     f_prev = np.inf
     slow = 0
     for _ in range(ROOT_NEWTON_STEPS):
-        fx, dfx = _merger_gap_slope(x, scale, alpha, Eb, utb, atb, first_b, Ec, utc, atc,
-                                    first_c)
+        fx, dfx = _gap_slope(mode, x, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
         if fx == 0:
             return True, x
-        if abs(fx) > 0.5 * f_prev:      # not converging quadratically: leave it to Illinois
+        if abs(fx) > 0.5 * f_prev:      # not converging quadratically
             slow += 1
             if slow == 3:
                 return False, NAN
@@ -352,6 +452,48 @@ def _first_cell_scan(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb, first_b, Ec, utc
         if gi <= 0:
             return i, g_prev, gi
         g_prev = gi
+    return -1, NAN, NAN
+
+
+BOUND_MARGIN = 1e-12   # [rad] a gap bound above this is taken as a positive gap
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_cell_bounded(s_hi, s_lo, t, sc_, p, Eb, utb, atb, first_b):
+    """`_first_cell_scan` for MENISCUS_RING with fewer ring inversions: the ring's filling
+    angle grows as kappa falls along its family, so beta at the scan's bottom point bounds
+    it on the whole scan, and where the meniscus part alone exceeds that bound by
+    BOUND_MARGIN the gap is positive without inverting the ring (a missing meniscus gives
+    the nan_to_num 1 directly). The gap is evaluated in full where the bound does not
+    decide and at the point before the first one <= 0 (the cell's top value)."""
+    n = t.shape[0]
+    x = s_hi + (s_lo - s_hi) * t[n - 1]
+    _, b1, b2 = ring_at_scalar(sc_ * math.sinh(x), Eb, utb, atb)
+    beta_lo = b1 if first_b else b2
+    g_prev = NAN
+    exact_prev = True
+    for i in range(n):
+        x = s_hi + (s_lo - s_hi) * t[i]
+        k = sc_ * math.sinh(x)
+        part = _meniscus_part(k, p)
+        if math.isnan(part):
+            gi = 1.0                    # the nan_to_num of `_gap`
+            exact = True
+        elif part - beta_lo > BOUND_MARGIN:
+            gi = 1.0                    # positive; its value is not needed unless it is the
+            exact = False               # point before the first <= 0
+        else:
+            gi = _gap(MENISCUS_RING, x, sc_, p, Eb, utb, atb, first_b, Eb, utb, atb,
+                      first_b)
+            exact = True
+        if gi <= 0:
+            if i > 0 and not exact_prev:
+                xp = s_hi + (s_lo - s_hi) * t[i - 1]
+                g_prev = _gap(MENISCUS_RING, xp, sc_, p, Eb, utb, atb, first_b, Eb, utb,
+                              atb, first_b)
+            return i, g_prev, gi
+        g_prev = gi
+        exact_prev = exact
     return -1, NAN, NAN
 
 
@@ -416,6 +558,8 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
         if monotone:
             first, fa, fb = _first_cell_bisect(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb,
                                                first_b, Ec, utc, atc, first_c)
+        elif mode == MENISCUS_RING:
+            first, fa, fb = _first_cell_bounded(s_hi, s_lo, t, sc_, p, Eb, utb, atb, first_b)
         else:
             first, fa, fb = _first_cell_scan(mode, s_hi, s_lo, t, sc_, p, Eb, utb, atb,
                                              first_b, Ec, utc, atc, first_c)
@@ -427,29 +571,28 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
             continue
         a = s_hi + (s_lo - s_hi) * t[first - 1]
         b = s_hi + (s_lo - s_hi) * t[first]
-        if mode == MERGER:
+        if mode != MENISCUS_MENISCUS:
             a0, fa0 = a, fa
-            kcap = min(Eb[5], Ec[5])
-            if sc_ * math.sinh(a) > kcap:
-                # no ring at the cell's top (a gap limit inside the cell): the gap jumps
-                # there from the nan_to_num 1 to its value below; bisect the jump in s
-                # (a comparison, no inversion) and start from just below it
+            if not _exists(mode, a, sc_, p, Eb, Ec):
+                # an interface ends inside the cell (a gap limit, the meniscus's
+                # existence): the gap jumps there from the nan_to_num 1 to its value below;
+                # bisect the jump in s (comparisons, no inversion), go on from just below
                 lo, hi = a, b
                 for _ in range(200):
                     mid = 0.5 * (lo + hi)
                     if mid == lo or mid == hi:
                         break
-                    if sc_ * math.sinh(mid) > kcap:
-                        lo = mid
-                    else:
+                    if _exists(mode, mid, sc_, p, Eb, Ec):
                         hi = mid
+                    else:
+                        lo = mid
                 ge = _gap(mode, hi, sc_, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c)
                 if ge <= 0:                 # the interfaces touch as soon as both exist
                     out[m] = sc_ * math.sinh(hi)
                     continue
                 a, fa = hi, ge
-            conv, x = _merger_newton(a, b, fa, fb, sc_, p[0], Eb, utb, atb, first_b, Ec,
-                                     utc, atc, first_c)
+            conv, x = _newton_root(mode, a, b, fa, fb, sc_, p, Eb, utb, atb, first_b, Ec,
+                                   utc, atc, first_c)
             if conv:
                 out[m] = sc_ * math.sinh(x)
                 continue

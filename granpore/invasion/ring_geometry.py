@@ -875,7 +875,51 @@ def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
 
     Searched from the menisci's existence down to the Haines curvature (a); NaN where it
     does not happen at least 1e-6 (relative) before (a) -- always at theta = 0, where (b)
-    coincides with (a)."""
+    coincides with (a).
+
+    Compiled like `meniscus_ring_curvature` (both meniscus centres from the faces' linear
+    constructions, computed once per face); `meniscus_meniscus_curvature_reference` is the
+    numpy original (the test oracle)."""
+    from ._ring_kernels import MENISCUS_MENISCUS, root_kernel
+
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    M = len(X)
+    out = np.full((M, 6), np.nan)
+    ka = haines_curvature(X, R, th)
+    kf = _face_exists_kappa(X, R, th)
+    c, sn = np.cos(th), np.sin(th)
+    lin = []
+    for f, face in enumerate(FACES):
+        S = X[:, list(face)]
+        e1, e2, n, X0, X1, Y0, Y1, z0, z1, z2 = _face_linear(S, R[:, list(face)], c)
+        sgn = np.where(_dot(X[:, f] - S[:, 0, :], n) >= 0, 1.0, -1.0)
+        lin.append(np.concatenate([S[:, 0, :], e1, e2, n, np.stack(
+            [X0, X1, Y0, Y1, z0, z1, z2, sgn], -1)], 1))
+    t = np.linspace(0.0, 1.0, 16)
+    E0, T0 = np.zeros((M, 1, 7)), np.zeros((M, 1, 2))      # no rings
+    for e, (i, j) in enumerate(EDGES):
+        f, h = [v for v in range(4) if v not in (i, j)]     # the faces opposite f and h
+        k_hi = np.minimum(kf[:, f], kf[:, h]) * (1.0 - 1e-12)
+        k_lo = ka * (1.0 + _AFTER_HAINES)
+        ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > k_lo)
+        if not np.any(ok):
+            continue
+        P = np.concatenate([lin[f], lin[h], X[:, i], X[:, j], R[:, i, None], R[:, j, None],
+                            np.full((M, 2), (c, sn))], 1)
+        out[:, e] = root_kernel(
+            MENISCUS_MENISCUS, np.ascontiguousarray(P), E0, T0, T0, 0, 0, True, True,
+            np.ascontiguousarray(1.0 / R[:, i]), np.ascontiguousarray(np.where(ok, k_lo, 1.0)),
+            np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok, False)
+    return out
+
+
+@_quiet
+def meniscus_meniscus_curvature_reference(X, R, theta=0.0) -> np.ndarray:
+    """(b) Two face menisci touch, `meniscus_meniscus_curvature` in vectorised numpy: the
+    original implementation, kept as the oracle the compiled version is tested against.
+    Same arguments and result."""
     th = _check_theta(theta)
     X = np.asarray(X, float)
     R = np.asarray(R, float)
