@@ -10,9 +10,10 @@ in this run: build_network (the baseline), today's primary imbibition (exact eve
 timed after a warm-up call that compiles it),
 and each part of `invasion.ring_geometry` -- the ring families of all unit edges, (a) Haines,
 (b) two menisci, (c) meniscus-ring, (d) ring merger -- with the ratio of each to the build
-and to the imbibition; for the compiled parts (ring families, (c), (d)) also the numpy
+and to the imbibition; for the compiled parts (ring families, (b), (c), (d)) also the numpy
 reference they replaced ("old"; its speed-up and the largest relative difference of the
-results, which agree to the reference's stopping tolerance). The compiled kernels are
+results, which agree to the reference's stopping tolerance; benchmarks/geometry_agreement.py
+compares two versions of the compiled code part by part). The compiled kernels are
 loaded (or compiled) by a warm-up call on a few units before timing. Also prints how often
 cooperation acts: the share of units where (c) comes before (a), and the median merger
 curvature.
@@ -61,6 +62,7 @@ def main() -> None:
     X, R, ok = rg.unit_spheres(net, pk)
     X, R = X[ok], R[ok]
     w = slice(0, 8)                       # warm-up: load/compile the ring kernels
+    rg.meniscus_meniscus_curvature(X[w], R[w], max(th, 0.3))
     rg.meniscus_ring_curvature(X[w], R[w], th)
     rg.ring_merger_curvature(X[w], R[w], th)
     rings, t_r = timed(rg.UnitRings, X, R, th)
@@ -71,6 +73,8 @@ def main() -> None:
     old = {}
     if not a.no_reference:
         rings_o, old["ring families"] = timed(rg.UnitRings, X, R, th, reference=True)
+        kb_o, old["(b) two menisci"] = timed(rg.meniscus_meniscus_curvature_reference, X, R,
+                                             th)
         kc_o, old["(c) meniscus-ring"] = timed(rg.meniscus_ring_curvature_reference, X, R, th,
                                                rings=rings_o)
         kd_o, old["(d) ring merger"] = timed(rg.ring_merger_curvature_reference, X, R, th,
@@ -88,11 +92,11 @@ def main() -> None:
     total = t_r + t_a + t_b + t_c + t_d
     line = f"{'all geometry':20s} {total:8.2f} s   x{total / t_build:7.2f}  x{total / t_imb:10.1f}"
     if old:
-        tot_o = total - t_r - t_c - t_d + sum(old.values())
+        tot_o = total - t_r - t_b - t_c - t_d + sum(old.values())
         line += f" {tot_o:8.2f} s x{tot_o / t_build:7.2f} x{tot_o / total:7.1f}"
     print(line)
     if old:
-        for name, new_v, old_v in (("(c)", kc, kc_o), ("(d)", kd, kd_o)):
+        for name, new_v, old_v in (("(b)", kb, kb_o), ("(c)", kc, kc_o), ("(d)", kd, kd_o)):
             same = np.array_equal(np.isnan(new_v), np.isnan(old_v))
             f = np.isfinite(old_v) & np.isfinite(new_v)
             rel = np.max(np.abs(new_v[f] - old_v[f]) / np.abs(old_v[f])) if f.any() else 0.0

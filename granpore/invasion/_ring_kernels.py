@@ -1,7 +1,23 @@
-"""Compiled (numba) scalar kernels of the ring geometry: the same closed forms and the same
-root finders as the numpy code in `granpore.invasion.ring_geometry`, one scalar loop per
-element with early termination instead of array passes of fixed length (tests check they
-agree with the numpy reference). Compiled once and cached on disk (numba cache=True).
+"""Compiled (numba) scalar kernels of the ring geometry: the same closed forms as the numpy
+code in `granpore.invasion.ring_geometry`, one scalar loop per element with early
+termination instead of array passes of fixed length (tests check they agree with the numpy
+reference). Compiled once and cached on disk (numba cache=True); serial and deterministic.
+
+Where the kernels do less work than the reference, they reach the same results:
+
+- edge scan (`edge_scan_kernel`): the log grid of r1 from every stride-th point, the fine
+  points only where the coarse ones change (`_grid_run`; the same run, bit for bit, as
+  the whole grid, `_grid_run_fine`), the same bisections and golden section, skipped
+  where their result is not used;
+- inverse kappa -> r1 (`ring_at_scalar`): Newton steps in log r1 with the analytic
+  derivative from the table cell's secant point, to rounding; the reference's Illinois
+  steps (`_ring_at_illinois`) where kappa lies outside the table or Newton does not settle;
+- roots in kappa (`root_kernel`): the first cell with a sign change found by a scan from the
+  top ((b)), by the same scan that skips ring inversions the meniscus part alone decides
+  ((c), `_first_cell_bounded`), or by bisection over the scan points ((d), whose gap falls
+  monotonically, `_first_cell_bisect`); in the cell, Newton steps with analytic slopes
+  ((c), (d), `_newton_root`) or Illinois steps ((b), and the fallback), to rounding; an
+  interface that ends inside the cell is located by comparisons, not root steps.
 
 Edge data of a ring family is passed packed: ``E[..., :]`` = (R1, R2, d, cos theta,
 sin theta, kappa_max, kappa_inf), with the tables ``UT`` (log r1) and ``AT``

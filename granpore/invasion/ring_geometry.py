@@ -39,12 +39,22 @@ curvature-dependent gap limit (touching and overlapping edges: kappa_max = +inf)
 branch ends at kappa_inf where beta_k + theta reaches 90 degrees on either sphere (equal
 spheres: only as r1 -> inf, kappa_inf = -1/r2(inf) < 0) or, for unequal spheres, where the
 neck closes first (kappa_inf = -inf); curvatures at or below kappa_inf raise ValueError.
-The branch is found per edge by a scan of a log grid of r1 and refined by bisection and
-golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps. The ring
-families and the root searches of (c) and (d) run as compiled scalar loops
-(`granpore.invasion._ring_kernels`, numba); their vectorised numpy originals are kept as
-references (``UnitRings(..., reference=True)``, `meniscus_ring_curvature_reference`,
-`ring_merger_curvature_reference`) and the tests compare the two.
+The branch is found per edge by a scan of a log grid of r1 (384 points from 1e-13 to 1e7
+times R1 + R2) and refined by bisection (its ends) and golden section (kappa_max); inverses
+(kappa -> r1) use a tabulated bracket (48 points along the branch) and root steps in log r1.
+The ring families, the inverses and the root searches of (b), (c) and (d) run as compiled
+scalar loops (`granpore.invasion._ring_kernels`, numba): the grid is scanned from every 8th
+point, with the fine points evaluated only where the coarse ones change (the same run as the
+whole grid: the valid r1 form one interval, kappa has one maximum along it); an inverse
+takes Newton steps with the analytic dkappa/dr1 from the table cell's secant point; the roots
+of (c) and (d) take Newton steps with the analytic slopes of the filling angles and of the
+meniscus in the scan cell (Illinois where they do not settle), (d) finds its cell by
+bisection over the scan points (its gap falls monotonically as kappa falls: the filling
+angles grow along the branch), and the scan of (c) inverts the ring only where the meniscus
+part alone does not decide the sign. The vectorised numpy originals are kept as references
+(``UnitRings(..., reference=True)``, `meniscus_meniscus_curvature_reference`,
+`meniscus_ring_curvature_reference`, `ring_merger_curvature_reference`) and the tests
+compare the two; they agree to the references' stopping tolerance (~1e-12 relative).
 
 Ring volume: the water between the meniscus and the spheres, rotated about the axis
 (cross-sections of both spheres are concentric discs, so the solid's section is the larger):
@@ -272,7 +282,8 @@ class _EdgeRings:
     overlapping edges, the r1 of the largest curvature on gapped ones; r1_end: where
     beta + theta reaches 90 degrees on either sphere or the neck closes), kappa_max (the gap
     limit, +inf on touching/overlapping edges, -inf where no ring exists) and kappa_inf (the
-    curvature at r1_end). Found by a scan of a log grid of r1, then refined."""
+    curvature at r1_end). Found by a scan of a log grid of r1 (GRID points; compiled: from
+    every STRIDE-th point first), then refined."""
 
     GRID = 384
     STRIDE = 8      # the compiled scan evaluates every STRIDE-th grid point first
@@ -744,9 +755,11 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     degrees (NaN if they do not meet before it). In a face between two air units the merged
     rings close the throat (snap-off; see `granpore.invasion.cooperative`).
 
-    Compiled: per element the scan and the Illinois steps of `_root_in_kappa`, each step
-    inverting both rings (`_EdgeRings.at`) in scalar code, stopping as soon as that element
-    converges; `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
+    Compiled: per element the root of `_root_in_kappa` in scalar code, each evaluation
+    inverting both rings; the cell with the sign change found by bisection over the scan
+    points (the gap falls monotonically as kappa falls), then Newton steps with the
+    analytic slope of the filling angles (`granpore.invasion._ring_kernels.root_kernel`);
+    `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
     from ._ring_kernels import MERGER, root_kernel
 
     th = _check_theta(theta)
@@ -796,8 +809,10 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
     curvature (a); NaN where it does not happen before (a).
 
     Compiled like `ring_merger_curvature` (the meniscus centre from the face's linear
-    construction, computed once per face); `meniscus_ring_curvature_reference` is the numpy
-    original (the test oracle)."""
+    construction, computed once per face), but with the scan from the top of
+    `_root_in_kappa` (this gap need not be monotone), which inverts the ring only where the
+    meniscus part alone does not decide the sign; `meniscus_ring_curvature_reference` is the
+    numpy original (the test oracle)."""
     from ._ring_kernels import MENISCUS_RING, root_kernel
 
     th = _check_theta(theta)
@@ -877,9 +892,10 @@ def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
     does not happen at least 1e-6 (relative) before (a) -- always at theta = 0, where (b)
     coincides with (a).
 
-    Compiled like `meniscus_ring_curvature` (both meniscus centres from the faces' linear
-    constructions, computed once per face); `meniscus_meniscus_curvature_reference` is the
-    numpy original (the test oracle)."""
+    Compiled: the scan from the top and the Illinois steps of `_root_in_kappa` in scalar
+    code (both meniscus centres from the faces' linear constructions, computed once per
+    face); `meniscus_meniscus_curvature_reference` is the numpy original (the test
+    oracle)."""
     from ._ring_kernels import MENISCUS_MENISCUS, root_kernel
 
     th = _check_theta(theta)

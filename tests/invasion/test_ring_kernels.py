@@ -100,3 +100,71 @@ def test_meniscus_ring_kernel_matches_numpy_reference_all_units(units300, theta_
     rings = rg.UnitRings(X, R, th, reference=True)
     _agree(rg.meniscus_ring_curvature(X, R, th),
            rg.meniscus_ring_curvature_reference(X, R, th, rings=rings))
+
+
+@pytest.mark.parametrize("theta_deg", [20.0, 45.0])
+def test_two_menisci_kernel_matches_numpy_reference(units300, theta_deg):
+    """(b) compiled against its numpy original (at theta = 0 both are all NaN, tested in
+    test_ring_geometry)."""
+    X, R = units300
+    X, R = X[:600], R[:600]
+    th = np.radians(theta_deg)
+    new = rg.meniscus_meniscus_curvature(X, R, th)
+    ref = rg.meniscus_meniscus_curvature_reference(X, R, th)
+    _agree(new, ref)
+    assert np.any(np.isnan(ref))
+
+
+def _random_edges(n, seed):
+    """Edges of every kind: overlapping, touching and gapped, equal and unequal spheres."""
+    rng = np.random.default_rng(seed)
+    R1 = rng.uniform(0.3e-4, 1.5e-4, n)
+    R2 = R1 * np.where(rng.random(n) < 0.2, 1.0, rng.uniform(0.3, 3.0, n))
+    rel = np.where(rng.random(n) < 0.15, 1.0, rng.uniform(0.8, 1.25, n))
+    return R1, R2, (R1 + R2) * rel
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 30.0, 70.0])
+def test_coarse_edge_scan_is_the_whole_grid_scan(theta_deg):
+    """The scan from every STRIDE-th grid point gives bit for bit the families of the scan
+    of every grid point (stride 1), on random edges of every kind: the valid run is one
+    interval and kappa has one maximum along it, so the coarse points miss nothing."""
+    from granpore.invasion._ring_kernels import edge_scan_kernel
+
+    R1, R2, d = _random_edges(4000, seed=int(theta_deg) + 3)
+    th = np.full(R1.shape, np.radians(theta_deg))
+    c = np.cos(th)
+    sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+    g = np.linspace(np.log(1e-13), np.log(rg._R1_SPAN), rg._EdgeRings.GRID)
+    fine = edge_scan_kernel(R1, R2, d, th, c, sn, g, rg._CONTACT_TOL, 1)
+    coarse = edge_scan_kernel(R1, R2, d, th, c, sn, g, rg._CONTACT_TOL,
+                              rg._EdgeRings.STRIDE)
+    gapped = fine[4]
+    assert np.any(gapped) and np.any(~gapped) and np.any(np.isfinite(fine[2]))
+    for a, b in zip(coarse, fine):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_analytic_slopes_match_finite_differences():
+    """dbeta/dkappa of `ring_beta_slopes` (the Newton steps of (c), (d)) against central
+    differences along the family, on random rings."""
+    from granpore.invasion._ring_kernels import ring_beta_slopes, ring_state_scalar
+
+    R1, R2, d = _random_edges(300, seed=11)
+    rng = np.random.default_rng(12)
+    n = 0
+    for a1, a2, dd in zip(R1, R2, d):
+        th = rng.uniform(0.0, 1.2)
+        c, sn = np.cos(th), np.sin(th)
+        r1 = (a1 + a2) * np.exp(rng.uniform(-4.0, 1.0))
+        r2, _, b1, b2 = ring_state_scalar(a1, a2, dd, r1, c, sn)
+        if not (r2 > 0 and b1 + th < np.pi / 2 and b2 + th < np.pi / 2):
+            continue
+        h = 1e-6 * r1
+        p = ring_state_scalar(a1, a2, dd, r1 + h, c, sn)
+        m = ring_state_scalar(a1, a2, dd, r1 - h, c, sn)
+        s1, s2 = ring_beta_slopes(a1, a2, dd, r1, c, sn)
+        np.testing.assert_allclose([s1, s2], [(p[2] - m[2]) / (p[1] - m[1]),
+                                              (p[3] - m[3]) / (p[1] - m[1])], rtol=1e-5)
+        n += 1
+    assert n > 100
