@@ -51,6 +51,14 @@ def _sign(x):
     return NAN
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _atan2_0(y, x):
+    """atan2(y, x), with the exact +0 of y = 0, x > 0 (theta = 0: omega) without the call."""
+    if y == 0.0 and x > 0.0:
+        return y
+    return math.atan2(y, x)
+
+
 @njit(cache=True, error_model="numpy")
 def ring_state_scalar(R1, R2, d, r1, c, sn):
     """(r2, kappa, beta1, beta2) of `ring_geometry.ring_state` for one ring."""
@@ -61,11 +69,32 @@ def ring_state_scalar(R1, R2, d, r1, c, sn):
     q = math.sqrt(qsq) if qsq >= 0 else NAN
     r2 = qr / (q + r1)
     kappa = 1.0 / r1 - 1.0 / r2
-    om1 = math.atan2(r1 * sn, R1 + r1 * c)
-    om2 = math.atan2(r1 * sn, R2 + r1 * c)
+    om1 = _atan2_0(r1 * sn, R1 + r1 * c)
+    om2 = _atan2_0(r1 * sn, R2 + r1 * c)
     beta1 = math.atan2(q, xc) - om1
     beta2 = math.atan2(q, d - xc) - om2
     return r2, kappa, beta1, beta2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _valid_k(R1, R2, d, r1, c, sn, th):
+    """(valid, kappa) of the ring of meridian radius r1, valid: neck open, beta + theta < 90
+    degrees on both spheres, finite curvature -- `ring_state_scalar`'s expressions, each
+    filling angle computed only where the tests before it pass."""
+    diff = (R1 - R2) * (R1 + R2 + 2.0 * r1 * c)
+    xc = (d * d + diff) / (2.0 * d)
+    qr = R1 * R1 + 2.0 * R1 * r1 * c - xc * xc
+    qsq = r1 * r1 + qr
+    q = math.sqrt(qsq) if qsq >= 0 else NAN
+    r2 = qr / (q + r1)
+    kappa = 1.0 / r1 - 1.0 / r2
+    if not r2 > 0:
+        return False, kappa
+    if not math.atan2(q, xc) - _atan2_0(r1 * sn, R1 + r1 * c) + th < HALF_PI:
+        return False, kappa
+    if not math.atan2(q, d - xc) - _atan2_0(r1 * sn, R2 + r1 * c) + th < HALF_PI:
+        return False, kappa
+    return math.isfinite(kappa), kappa
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -295,7 +324,7 @@ def _meniscus_part(k, p):
     cy = vz * wx - vx * wz
     cz = vx * wy - vy * wx
     ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
-    om = math.atan2(rho * p[28], p[26] + rho * p[27])
+    om = _atan2_0(rho * p[28], p[26] + rho * p[27])
     return ang - om
 
 
@@ -330,7 +359,7 @@ def _gap(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
             o = 40 + 3 * q
             sx, sy, sz = p[o], p[o + 1], p[o + 2]
             ang = _angle3(fx - sx, fy - sy, fz - sz, hx - sx, hy - sy, hz - sz)
-            om = math.atan2(rho * p[49], p[46 + q] + rho * p[48])
+            om = _atan2_0(rho * p[49], p[46 + q] + rho * p[48])
             gq = ang - 2.0 * om
             g = gq if (math.isnan(gq) or gq < g or q == 0) else g
             if math.isnan(g):
@@ -380,7 +409,7 @@ def _gap_slope(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
     cr = math.sqrt(cx * cx + cy * cy + cz * cz)
     dt = vx * wx + vy * wy + vz * wz
     ang = math.atan2(cr, dt)
-    om = math.atan2(rho * p[28], p[26] + rho * p[27])
+    om = _atan2_0(rho * p[28], p[26] + rho * p[27])
     r1, b1, b2 = ring_at_scalar(k, Eb, utb, atb)
     g = ang - om - (b1 if first_b else b2)
     if not math.isfinite(g):
@@ -551,8 +580,10 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
                 monotone):
     """(M,) `ring_geometry._root_in_kappa` of the gap `_gap(mode, ...)` for M elements: the
     first curvature below k_hi where the gap reaches 0 (scan of asinh(kappa/scale) at the
-    fractions t from the top, Illinois in the first cell with a sign change); k_hi where the
-    gap is <= 0 at k_hi, NaN where it stays positive down to k_lo or where not ok.
+    fractions t from the top; in the first cell with a sign change, Newton steps
+    (`_newton_root`; MERGER, MENISCUS_RING) or Illinois steps (MENISCUS_MENISCUS, and where
+    Newton does not settle), to rounding); k_hi where the gap is <= 0 at k_hi, NaN where it
+    stays positive down to k_lo or where not ok.
     P (M, K) the per-element parameters of `_gap`; E (M, 6, 7), UT, AT (M, 6, G) the ring
     families, eb, ec the edges of the rings, first_b / first_c whether the sphere is the
     edge's first. monotone: the gap falls monotonically along the scan (the ring merger:
@@ -641,8 +672,7 @@ def root_kernel(mode, P, E, UT, AT, eb, ec, first_b, first_c, scale, k_lo, k_hi,
 def _valid(R1, R2, d, u, c, sn, th):
     """Whether log r1 = u is on the ring family: neck open, beta + theta < 90 degrees on
     both spheres, finite curvature."""
-    r2, k, b1, b2 = ring_state_scalar(R1, R2, d, math.exp(u), c, sn)
-    return r2 > 0 and b1 + th < HALF_PI and b2 + th < HALF_PI and math.isfinite(k)
+    return _valid_k(R1, R2, d, math.exp(u), c, sn, th)[0]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -655,8 +685,7 @@ def _kappa_valid(R1, R2, d, u, c, sn):
 def _grid_point(a1, a2, dd, t_, c_, s_, ls, g, i):
     """(valid, kappa) at grid point i (log r1 = ls + g[i]), as the scan of the numpy
     reference tests it."""
-    r2, k, b1, b2 = ring_state_scalar(a1, a2, dd, math.exp(ls + g[i]), c_, s_)
-    return (r2 > 0 and b1 + t_ < HALF_PI and b2 + t_ < HALF_PI and math.isfinite(k)), k
+    return _valid_k(a1, a2, dd, math.exp(ls + g[i]), c_, s_, t_)
 
 
 @njit(cache=True, error_model="numpy")
