@@ -886,13 +886,13 @@ def edge_scan_kernel(R1, R2, d, th, c, sn, g, contact_tol, stride):
 @njit(cache=True, error_model="numpy")
 def branch_table_kernel(R1, R2, d, c, u_table):
     """(n, G) asinh(kappa (R1 + R2)) of the ring family along the table u_table (n, G) of
-    log r1, kappa -inf where the neck is closed: `_EdgeRings`'s table of inversion
-    brackets."""
+    log r1, kappa -inf where the neck is closed (NaN for NaN radii, as the numpy
+    reference): `_EdgeRings`'s table of inversion brackets."""
     n, G = u_table.shape
     out = np.empty((n, G))
     for e in range(n):
         sc = R1[e] + R2[e]
         for i in range(G):
             r2, k = _r2_kappa(R1[e], R2[e], d[e], math.exp(u_table[e, i]), c[e])
-            out[e, i] = math.asinh(k * sc) if r2 > 0 else -np.inf
+            out[e, i] = math.asinh((k if r2 > 0 else -np.inf) * sc)
     return out
