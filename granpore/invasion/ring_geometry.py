@@ -39,12 +39,22 @@ curvature-dependent gap limit (touching and overlapping edges: kappa_max = +inf)
 branch ends at kappa_inf where beta_k + theta reaches 90 degrees on either sphere (equal
 spheres: only as r1 -> inf, kappa_inf = -1/r2(inf) < 0) or, for unequal spheres, where the
 neck closes first (kappa_inf = -inf); curvatures at or below kappa_inf raise ValueError.
-The branch is found per edge by a scan of a log grid of r1 and refined by bisection and
-golden section; inverses use a tabulated bracket and Illinois (regula falsi) steps. The ring
-families and the root searches of (c) and (d) run as compiled scalar loops
-(`granpore.invasion._ring_kernels`, numba); their vectorised numpy originals are kept as
-references (``UnitRings(..., reference=True)``, `meniscus_ring_curvature_reference`,
-`ring_merger_curvature_reference`) and the tests compare the two.
+The branch is found per edge by a scan of a log grid of r1 (384 points from 1e-13 to 1e7
+times R1 + R2) and refined by bisection (its ends) and golden section (kappa_max); inverses
+(kappa -> r1) use a tabulated bracket (48 points along the branch) and root steps in log r1.
+The ring families, the inverses and the root searches of (b), (c) and (d) run as compiled
+scalar loops (`granpore.invasion._ring_kernels`, numba): the grid is scanned from every 8th
+point, with the fine points evaluated only where the coarse ones change (the same run as the
+whole grid: the valid r1 form one interval, kappa has one maximum along it); an inverse
+takes Newton steps with the analytic dkappa/dr1 from the table cell's secant point; the roots
+of (c) and (d) take Newton steps with the analytic slopes of the filling angles and of the
+meniscus in the scan cell (Illinois where they do not settle), (d) finds its cell by
+bisection over the scan points (its gap falls monotonically as kappa falls: the filling
+angles grow along the branch), and the scan of (c) inverts the ring only where the meniscus
+part alone does not decide the sign. The vectorised numpy originals are kept as references
+(``UnitRings(..., reference=True)``, `meniscus_meniscus_curvature_reference`,
+`meniscus_ring_curvature_reference`, `ring_merger_curvature_reference`) and the tests
+compare the two; they agree to the references' stopping tolerance (~1e-12 relative).
 
 Ring volume: the water between the meniscus and the spheres, rotated about the axis
 (cross-sections of both spheres are concentric discs, so the solid's section is the larger):
@@ -272,9 +282,11 @@ class _EdgeRings:
     overlapping edges, the r1 of the largest curvature on gapped ones; r1_end: where
     beta + theta reaches 90 degrees on either sphere or the neck closes), kappa_max (the gap
     limit, +inf on touching/overlapping edges, -inf where no ring exists) and kappa_inf (the
-    curvature at r1_end). Found by a scan of a log grid of r1, then refined."""
+    curvature at r1_end). Found by a scan of a log grid of r1 (GRID points; compiled: from
+    every STRIDE-th point first), then refined."""
 
     GRID = 384
+    STRIDE = 8      # the compiled scan evaluates every STRIDE-th grid point first
     TABLE = 48
 
     def __init__(self, R1, R2, d, theta, reference=False):
@@ -298,11 +310,20 @@ class _EdgeRings:
         # table of asinh(kappa (R1 + R2)) along the branch: brackets for the inverse
         t = np.linspace(0.0, 1.0, self.TABLE)
         self.u_table = self.log_lo[..., None] + (self.log_hi - self.log_lo)[..., None] * t
-        with np.errstate(invalid="ignore"):
-            k = _kappa_valid(ring_state(self.R1[..., None], self.R2[..., None],
-                                        self.d[..., None], np.exp(self.u_table),
-                                        self.theta[..., None]))
-        self.a_table = np.arcsinh(k * (self.R1 + self.R2)[..., None])
+        if reference:
+            with np.errstate(invalid="ignore"):
+                k = _kappa_valid(ring_state(self.R1[..., None], self.R2[..., None],
+                                            self.d[..., None], np.exp(self.u_table),
+                                            self.theta[..., None]))
+            self.a_table = np.arcsinh(k * (self.R1 + self.R2)[..., None])
+        else:
+            from ._ring_kernels import branch_table_kernel
+
+            self.a_table = branch_table_kernel(
+                *(np.ascontiguousarray(v, dtype=np.float64).ravel()
+                  for v in (self.R1, self.R2, self.d, np.cos(self.theta))),
+                np.ascontiguousarray(self.u_table.reshape(n, self.TABLE))).reshape(
+                    shape + (self.TABLE,))
 
     @classmethod
     def _scan(cls, R1, R2, d, th):
@@ -314,7 +335,8 @@ class _EdgeRings:
         sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
         g = np.linspace(np.log(1e-13), np.log(_R1_SPAN), cls.GRID)       # log(r1 / s)
         return edge_scan_kernel(*(np.ascontiguousarray(v, dtype=np.float64)
-                                  for v in (R1, R2, d, th, c, sn)), g, _CONTACT_TOL)
+                                  for v in (R1, R2, d, th, c, sn)), g, _CONTACT_TOL,
+                                cls.STRIDE)
 
     @classmethod
     def _scan_reference(cls, R1, R2, d, th):
@@ -733,9 +755,11 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     degrees (NaN if they do not meet before it). In a face between two air units the merged
     rings close the throat (snap-off; see `granpore.invasion.cooperative`).
 
-    Compiled: per element the scan and the Illinois steps of `_root_in_kappa`, each step
-    inverting both rings (`_EdgeRings.at`) in scalar code, stopping as soon as that element
-    converges; `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
+    Compiled: per element the root of `_root_in_kappa` in scalar code, each evaluation
+    inverting both rings; the cell with the sign change found by bisection over the scan
+    points (the gap falls monotonically as kappa falls), then Newton steps with the
+    analytic slope of the filling angles (`granpore.invasion._ring_kernels.root_kernel`);
+    `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
     from ._ring_kernels import MERGER, root_kernel
 
     th = _check_theta(theta)
@@ -750,7 +774,7 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
             MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
             EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
             np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
-            np.ones(len(X), bool))
+            np.ones(len(X), bool), True)
     return out
 
 
@@ -785,8 +809,10 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
     curvature (a); NaN where it does not happen before (a).
 
     Compiled like `ring_merger_curvature` (the meniscus centre from the face's linear
-    construction, computed once per face); `meniscus_ring_curvature_reference` is the numpy
-    original (the test oracle)."""
+    construction, computed once per face), but with the scan from the top of
+    `_root_in_kappa` (this gap need not be monotone), which inverts the ring only where the
+    meniscus part alone does not decide the sign; `meniscus_ring_curvature_reference` is the
+    numpy original (the test oracle)."""
     from ._ring_kernels import MENISCUS_RING, root_kernel
 
     th = _check_theta(theta)
@@ -817,7 +843,7 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
                 MENISCUS_RING, np.ascontiguousarray(P), E, UT, AT, e, e,
                 EDGES[e][0] == k, EDGES[e][0] == k, np.ascontiguousarray(1.0 / R[:, k]),
                 np.ascontiguousarray(np.where(ok, ka, 1.0)),
-                np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok)
+                np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok, False)
     return out
 
 
@@ -864,7 +890,52 @@ def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
 
     Searched from the menisci's existence down to the Haines curvature (a); NaN where it
     does not happen at least 1e-6 (relative) before (a) -- always at theta = 0, where (b)
-    coincides with (a)."""
+    coincides with (a).
+
+    Compiled: the scan from the top and the Illinois steps of `_root_in_kappa` in scalar
+    code (both meniscus centres from the faces' linear constructions, computed once per
+    face); `meniscus_meniscus_curvature_reference` is the numpy original (the test
+    oracle)."""
+    from ._ring_kernels import MENISCUS_MENISCUS, root_kernel
+
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    M = len(X)
+    out = np.full((M, 6), np.nan)
+    ka = haines_curvature(X, R, th)
+    kf = _face_exists_kappa(X, R, th)
+    c, sn = np.cos(th), np.sin(th)
+    lin = []
+    for f, face in enumerate(FACES):
+        S = X[:, list(face)]
+        e1, e2, n, X0, X1, Y0, Y1, z0, z1, z2 = _face_linear(S, R[:, list(face)], c)
+        sgn = np.where(_dot(X[:, f] - S[:, 0, :], n) >= 0, 1.0, -1.0)
+        lin.append(np.concatenate([S[:, 0, :], e1, e2, n, np.stack(
+            [X0, X1, Y0, Y1, z0, z1, z2, sgn], -1)], 1))
+    t = np.linspace(0.0, 1.0, 16)
+    E0, T0 = np.zeros((M, 1, 7)), np.zeros((M, 1, 2))      # no rings
+    for e, (i, j) in enumerate(EDGES):
+        f, h = [v for v in range(4) if v not in (i, j)]     # the faces opposite f and h
+        k_hi = np.minimum(kf[:, f], kf[:, h]) * (1.0 - 1e-12)
+        k_lo = ka * (1.0 + _AFTER_HAINES)
+        ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > k_lo)
+        if not np.any(ok):
+            continue
+        P = np.concatenate([lin[f], lin[h], X[:, i], X[:, j], R[:, i, None], R[:, j, None],
+                            np.full((M, 2), (c, sn))], 1)
+        out[:, e] = root_kernel(
+            MENISCUS_MENISCUS, np.ascontiguousarray(P), E0, T0, T0, 0, 0, True, True,
+            np.ascontiguousarray(1.0 / R[:, i]), np.ascontiguousarray(np.where(ok, k_lo, 1.0)),
+            np.ascontiguousarray(np.where(ok, k_hi, 2.0)), t, ok, False)
+    return out
+
+
+@_quiet
+def meniscus_meniscus_curvature_reference(X, R, theta=0.0) -> np.ndarray:
+    """(b) Two face menisci touch, `meniscus_meniscus_curvature` in vectorised numpy: the
+    original implementation, kept as the oracle the compiled version is tested against.
+    Same arguments and result."""
     th = _check_theta(theta)
     X = np.asarray(X, float)
     R = np.asarray(R, float)
