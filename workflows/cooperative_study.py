@@ -28,8 +28,9 @@ Schanz 2005 as fitted there: S_r 0.11, S_max 0.98, alpha_dr 3.95e-4, n_dr 7.9, a
 
 Writes to --out (default results/cooperative): rows.csv, coop_table.{csv,md} (mean +- sd per
 group and variant), coop_summary.{csv,md} (S_max per group and variant beside the measured
-values), coop_smax.png (S_max per variant and group, with the bands), coop_hostun.png
-(Hostun mean curves per variant against the experiment's fits), run.json.
+values), coop_hostun_curves.csv (mean Hostun curves per variant), coop_smax.png (S_max per
+variant and group, with the bands), coop_hostun.png (Hostun mean curves per variant against the
+experiment's fits), run.json.
 """
 
 from __future__ import annotations
@@ -181,7 +182,7 @@ COLS = (("s_max", 3), ("s_r", 3), ("alpha_dr", 3), ("n_dr", 2), ("alpha_imb", 3)
 def table(rows: pd.DataFrame) -> pd.DataFrame:
     out = []
     order = [v[0] for v in variants()]
-    for lab in dict.fromkeys(rows.group):
+    for lab in ordered(rows):
         for v in order:
             h = rows[(rows.group == lab) & (rows.variant == v)]
             if h.empty:
@@ -201,15 +202,37 @@ REFERENCE = {"Hostun": f"S_max {EXPERIMENT['s_max']:.2f} / S_r {EXPERIMENT['s_r'
              "beads": f"S_max {1 - BEAD_AIR[1]:.2f}–{1 - BEAD_AIR[0]:.2f} (measured)"}
 
 
+GROUP_ORDER = ("Hostun periodic", "Hostun walls", "beads periodic", "AGM 0.20 periodic",
+               "AGM 0.30 periodic", "AGM 0.40 periodic", VOXEL_GROUP)
+VOXEL_CSV = Path(__file__).resolve().parents[1] / "results" / "voxel" / "voxel_reference.csv"
+
+
+def ordered(rows: pd.DataFrame) -> list[str]:
+    """The groups present in rows, in GROUP_ORDER (others after them)."""
+    have = list(dict.fromkeys(rows.group))
+    return [g for g in GROUP_ORDER if g in have] + [g for g in have if g not in GROUP_ORDER]
+
+
+def voxel_reference() -> str:
+    """S_max of PoreSpy's voxel morphology on the voxel packing (results/voxel), or '—'."""
+    if not VOXEL_CSV.exists():
+        return "—"
+    v = pd.read_csv(VOXEL_CSV)
+    v = v[v.method.str.match(r"voxel \d+/d$")]
+    return "voxel " + " / ".join(f"{x:.3f}" for x in v.s_max) + " (" + " / ".join(
+        m.split()[1] for m in v.method) + ")"
+
+
 def summary(rows: pd.DataFrame) -> pd.DataFrame:
     """S_max (mean ± sd) per group (rows) and variant (columns), with the reference."""
     out = []
-    for lab in dict.fromkeys(rows.group):
+    for lab in ordered(rows):
         r = {"group": lab, "n": int((rows.group == lab).sum() // len(list(variants())))}
         for v in SUMMARY:
             h = rows[(rows.group == lab) & (rows.variant == v)].s_max
             r[v] = fmt_pm(*mean_sd(h)) if len(h) else "—"
-        r["measured"] = next((t for k, t in REFERENCE.items() if lab.startswith(k)), "—")
+        r["measured"] = voxel_reference() if lab == VOXEL_GROUP else next(
+            (t for k, t in REFERENCE.items() if lab.startswith(k)), "—")
         out.append(r)
     return pd.DataFrame(out)
 
@@ -217,8 +240,8 @@ def summary(rows: pd.DataFrame) -> pd.DataFrame:
 def figure_smax(rows: pd.DataFrame, voxel: dict | None, path: Path) -> Path:
     plt = pyplot()
     order = [v[0] for v in variants()]
-    fig, ax = plt.subplots(figsize=(10, 4.2))
-    for k, lab in enumerate(dict.fromkeys(rows.group)):
+    fig, ax = plt.subplots(figsize=(10, 5.4))
+    for k, lab in enumerate(ordered(rows)):
         m, s = [], []
         for v in order:
             h = rows[(rows.group == lab) & (rows.variant == v)].s_max
@@ -237,41 +260,55 @@ def figure_smax(rows: pd.DataFrame, voxel: dict | None, path: Path) -> Path:
     ax.set_ylabel("S_max (end of imbibition)")
     ax.set_ylim(0.3, 1.0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.3))
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def figure_hostun(curves: dict, path: Path) -> Path:
+FIG_VARIANTS = {"unit none": "tab:blue", "unit all": "tab:cyan", "overlap:1 none": "tab:orange",
+                "overlap:1 all": "tab:red", "grains": "tab:green",
+                f"grains θa {THETA_A:g}": "tab:olive"}
+
+
+def mean_curves(curves: dict) -> pd.DataFrame:
+    """Mean (and sd) over realisations of each figure variant's drainage and imbibition."""
+    parts = []
+    for name in FIG_VARIANTS:
+        for k, proc in ((0, "drainage"), (1, "imbibition")):
+            cs = [pair[k] for pair in curves.get(name, []) if pair[k] is not None]
+            if not cs:
+                continue
+            lv, mu, sd = mean_curve(cs, pc_grid(cs, 200))
+            parts.append(pd.DataFrame({"variant": name, "process": proc, "n": len(cs),
+                                       "pc_pa": lv, "s_mean": mu, "s_sd": sd}))
+    return pd.concat(parts, ignore_index=True)
+
+
+def figure_hostun(df: pd.DataFrame, path: Path) -> Path:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     e = EXPERIMENT
-    pc = np.geomspace(300, 2e4, 300)
+    pc = np.geomspace(200, 2e4, 300)
     ax.plot(van_genuchten(pc, e["alpha_dr"], e["n_dr"], e["s_r"], e["s_max"]), pc, "k-",
             lw=2, label="experiment fit, drainage (Table 1)")
     ax.plot(van_genuchten(pc, e["alpha_imb"], e["n_imb"], e["s_r"], e["s_max"]), pc, "k--",
             lw=2, label="experiment fit, imbibition (Table 1)")
-    styles = {"unit none": "tab:blue", "unit all": "tab:cyan", "overlap:1 none": "tab:orange",
-              "overlap:1 all": "tab:red", "grains": "tab:green",
-              f"grains θa {THETA_A:g}": "tab:olive"}
-    for name, col in styles.items():
-        if name not in curves:
-            continue
-        drs = [d for d, _ in curves[name]]
-        ims = [i for _, i in curves[name]]
-        if name in ("unit none", "grains"):
-            lv, mu, _ = mean_curve(drs, pc_grid(drs, 200))
-            ax.plot(mu, lv, color=col, lw=1, alpha=0.8)
-        lv, mu, _ = mean_curve(ims, pc_grid(ims, 200))
-        ax.plot(mu, lv, color=col, lw=1.5, label=f"{name} (imbibition; mean "
-                f"of {len(ims)})")
+    for name, col in FIG_VARIANTS.items():
+        for proc, lw, ls in (("drainage", 1.0, ":"), ("imbibition", 1.6, "-")):
+            h = df[(df.variant == name) & (df.process == proc)]
+            if h.empty or (proc == "drainage" and name not in ("unit none", "grains")):
+                continue
+            lab = f"{name} ({proc}, mean of {int(h.n.iloc[0])})"
+            ax.plot(h.s_mean, h.pc_pa, color=col, lw=lw, ls=ls, label=lab)
     ax.set_yscale("log")
+    ax.set_ylim(200, 2e4)
     ax.set_xlabel("S")
     ax.set_ylabel("Pc [Pa]")
     ax.set_xlim(0, 1)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title("Hostun, 4000 spheres, periodic: drainage (thin) and main imbibition")
+    ax.legend(fontsize=6.5, loc="lower left")
+    ax.set_title("Hostun, 4000 spheres, periodic: primary drainage and main imbibition",
+                 fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -308,8 +345,10 @@ def main(argv=None) -> int:
             rows.extend(measure(g, pk, net, curves))
             write_csv(pd.DataFrame(rows), out / "rows.csv")
         if curves:
-            figure_hostun(curves, out / "coop_hostun.png")
+            write_csv(mean_curves(curves), out / "coop_hostun_curves.csv")
     rows = pd.read_csv(out / "rows.csv")
+    if (out / "coop_hostun_curves.csv").exists():
+        figure_hostun(pd.read_csv(out / "coop_hostun_curves.csv"), out / "coop_hostun.png")
     write_table(table(rows), out, "coop_table",
                 "Cooperative imbibition: mean ± sd over realisations")
     write_table(summary(rows), out, "coop_summary",

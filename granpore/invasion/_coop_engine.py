@@ -228,28 +228,45 @@ def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, 
 
 
 @njit(cache=True)
-def _on_edge_wet(g, e_ptr, e_ul, unit_pore, tp, t_open, uthroat, eid, filled, connw, water,
-                 trapped, top, kc, use_c, done_c, m, hk, hv, nh):
-    """Edge g has just got a ring: push the (c) candidates whose ring edge it is (face f and
-    corner k of the unit with (k, f) = g) where face f already has water behind it."""
-    if not use_c:
-        return hk, hv, nh
-    for k in range(e_ptr[g], e_ptr[g + 1]):
-        code = e_ul[k]
-        u = code // 6
-        le = code % 6
+def _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat, filled, connw, water, trapped,
+                 top, kc, done_c, m, hk, hv, nh):
+    """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
+    ec as u * 12 + f * 3 + corner, finite kc only) where face f already has water behind it."""
+    for k in range(ec_ptr[g], ec_ptr[g + 1]):
+        code = ec[k]
+        u = code // 12
+        f = (code // 3) % 4
+        mm = code % 3
         p = unit_pore[u]
-        if water[p] or trapped[p] or top[p]:
+        if water[p] or trapped[p] or top[p] or done_c[u, f, mm]:
             continue
-        for side in range(2):
-            f = EDGES[le, side]
-            kv = EDGES[le, 1 - side]
-            mm = POS[f, kv]
-            v = kc[u, f, mm]
-            if v == v and not done_c[u, f, mm] and _face_water(u, f, p, uthroat, tp, t_open,
-                                                               filled, connw):
-                done_c[u, f, mm] = True
-                hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
+        if _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
+            done_c[u, f, mm] = True
+            hk, hv, nh = _heap_push(hk, hv, nh, -kc[u, f, mm], KIND_C * m + p)
+    return hk, hv, nh
+
+
+@njit(cache=True)
+def _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water, fill_level, level, tunit, tface,
+                   eid, wet, kd, done_d, m, hk, hv, nh):
+    """Edge g has just got a ring: push the ring-merger corners it completes (listed in ed as
+    t * 3 + corner, finite kd only): both corner edges wet, both pores air at the level's
+    start, the throat open and not filled."""
+    for k in range(ed_ptr[g], ed_ptr[g + 1]):
+        code = ed[k]
+        t = code // 3
+        mm = code % 3
+        if done_d[t, mm] or filled[t] or not t_open[t]:
+            continue
+        if not (_air_at_start(tp[t, 0], water, fill_level, level)
+                and _air_at_start(tp[t, 1], water, fill_level, level)):
+            continue
+        u, f = tunit[t], tface[t]
+        c = FACES[f, mm]
+        if wet[eid[u, EIDX[c, FACES[f, (mm + 1) % 3]]]] \
+                and wet[eid[u, EIDX[c, FACES[f, (mm + 2) % 3]]]]:
+            done_d[t, mm] = True
+            hk, hv, nh = _heap_push(hk, hv, nh, -kd[u, f, mm], 3 * m + t)
     return hk, hv, nh
 
 
@@ -446,7 +463,7 @@ def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
 
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit,
-                    tface, tu2, tf2, eid, e_ptr, e_ul, et_ptr, et_t, kc, kb, kd, use_b, use_c,
+                    tface, tu2, tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c,
                     use_d, water0, wet0, top, bottom, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
@@ -624,14 +641,14 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                                                     done_body, done_c, done_b, m, hk, hv, nh)
             for i in range(nw):
                 g = touched[i]
-                hk, hv, nh = _on_edge_wet(g, e_ptr, e_ul, unit_pore, tp, t_open, uthroat, eid,
-                                          filled, connw, water, trapped, top, kc, use_c,
-                                          done_c, m, hk, hv, nh)
+                if use_c:
+                    hk, hv, nh = _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat,
+                                              filled, connw, water, trapped, top, kc, done_c,
+                                              m, hk, hv, nh)
                 if use_d:
-                    for k in range(et_ptr[g], et_ptr[g + 1]):
-                        hk, hv, nh = _push_throat(et_t[k], tp, t_open, filled, water,
-                                                  fill_level, level, tunit, tface, eid, wet,
-                                                  kd, done_d, m, hk, hv, nh)
+                    hk, hv, nh = _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water,
+                                                fill_level, level, tunit, tface, eid, wet, kd,
+                                                done_d, m, hk, hv, nh)
             n_pushes += nh - nh0
         for i in range(nst):
             hk, hv, nh = _heap_push(hk, hv, nh, stash_k[i], stash_v[i])

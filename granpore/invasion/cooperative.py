@@ -141,10 +141,10 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
   theta = 0 and 30 degrees: the same points, phases and trapped masks.
 * Every switch off dispatches to today's engine, so the curves are today's bit for bit;
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
-* Cost (benchmarks/cooperative.py): the geometry tens of network builds (once per network
-  and angle; a merged network reuses its unit network's); the engine a few to ~20 times
-  today's imbibition (the forward trapping search per level and the candidate pushes),
-  not within the 2x that was the aim.
+* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry about 12 network builds
+  (once per network and angle; a merged network reuses its unit network's); the engine 9-36
+  times today's imbibition (the forward trapping search per level and the candidate
+  pushes), not within the 2x that was the aim.
 
 References
 ----------
@@ -343,9 +343,9 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
 
     Notes
     -----
-    The cost is that of `ring_geometry` (about 10 ms per unit on one core at 4000
-    spheres: tens of network builds); it is computed once per network and angle and reused
-    by every imbibition run on it.
+    The cost is that of `ring_geometry` (about 0.4 ms per unit on one core at 4000 spheres,
+    some 12 network builds); it is computed once per network and angle and reused by every
+    imbibition run on it.
     """
     import time
 

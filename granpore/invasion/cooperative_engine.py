@@ -64,17 +64,13 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     u = geometry.unit_pore.size
     pu_ptr, pu_u = _csr(geometry.unit_pore, np.arange(u), m)
     eid = geometry.edge_id
-    e_ptr, e_ul = _csr(eid.ravel(), np.arange(u * 6), geometry.edge_kappa_max.size)
     tu2, tf2 = _throat_sides(geometry, tp)
-    tedge = _throat_edges(geometry)
-    ok = tedge >= 0
-    et_ptr, et_t = _csr(tedge[ok], np.repeat(np.arange(nt)[:, None], 3, 1)[ok],
-                        geometry.edge_kappa_max.size)
+    ec_ptr, ec, ed_ptr, ed = _edge_lists(geometry)
     intl = network.pore_internal
     topo = topology(network)
     out = cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, geometry.unit_pore,
                           geometry.unit_throat, geometry.throat_unit, geometry.throat_face,
-                          tu2, tf2, eid, e_ptr, e_ul, et_ptr, et_t, geometry.kc, geometry.kb,
+                          tu2, tf2, eid, ec_ptr, ec, ed_ptr, ed, geometry.kc, geometry.kb,
                           geometry.kd,
                           "b" in mech, "c" in mech, "d" in mech,
                           np.ascontiguousarray(water0, bool), np.ascontiguousarray(wet0, bool),
@@ -121,15 +117,32 @@ def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
     return tu2, tf2
 
 
-def _throat_edges(geometry: CooperativeGeometry) -> np.ndarray:
-    """(T, 3) global ids of each throat's face edges (-1: no face geometry)."""
+def _edge_lists(geometry: CooperativeGeometry):
+    """Per global edge, the candidates its ring completes, finite ones only (CSR): (c) as
+    u * 12 + f * 3 + corner (the edge is the ring edge (FACES[f][corner], f) of unit u), and
+    (d) as t * 3 + corner (the edge is one of the two face edges at that corner of throat t's
+    face). Cached on the geometry."""
     from ._coop_engine import EIDX, FACES
 
-    u, f = geometry.throat_unit, geometry.throat_face
-    ok = (u >= 0) & (f >= 0)
-    out = np.full((u.size, 3), -1, np.int64)
-    fa = FACES[np.where(ok, f, 0)]                            # (T, 3) local vertices
-    for k, (i, j) in enumerate(((0, 1), (0, 2), (1, 2))):
-        le = EIDX[fa[:, i], fa[:, j]]
-        out[:, k] = np.where(ok, geometry.edge_id[np.where(ok, u, 0), le], -1)
-    return out
+    cached = getattr(geometry, "_edge_lists", None)
+    if cached is not None:
+        return cached
+    ne = geometry.edge_kappa_max.size
+    u, f, mm = np.nonzero(np.isfinite(geometry.kc))
+    le = EIDX[FACES[f, mm], f]
+    ec_ptr, ec = _csr(geometry.edge_id[u, le], u * 12 + f * 3 + mm, ne)
+    tu, tf = geometry.throat_unit, geometry.throat_face
+    t = np.flatnonzero((tu >= 0) & (tf >= 0))
+    keys, codes = [], []
+    for k in range(3):
+        fin = np.isfinite(geometry.kd[tu[t], tf[t], k])
+        tt = t[fin]
+        c = FACES[tf[tt], k]
+        for j in (1, 2):
+            o = FACES[tf[tt], (k + j) % 3]
+            keys.append(geometry.edge_id[tu[tt], EIDX[c, o]])
+            codes.append(tt * 3 + k)
+    ed_ptr, ed = _csr(np.concatenate(keys).astype(np.int64),
+                      np.concatenate(codes).astype(np.int64), ne)
+    geometry._edge_lists = (ec_ptr, ec, ed_ptr, ed)
+    return geometry._edge_lists

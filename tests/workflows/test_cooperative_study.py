@@ -22,7 +22,7 @@ def test_quick_outputs(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     out = tmp_path / "out"
     for name in ("rows.csv", "coop_table.md", "coop_table.csv", "coop_smax.png",
-                 "coop_hostun.png", "run.json"):
+                 "coop_hostun.png", "coop_hostun_curves.csv", "coop_summary.md", "run.json"):
         assert (out / name).is_file(), name
     rows = pd.read_csv(out / "rows.csv")
     assert set(rows.group) == {"Hostun periodic", "beads periodic"}
