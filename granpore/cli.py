@@ -280,7 +280,7 @@ def cmd_run(args) -> int:
         scene = scene.replace(**angles)
     if args.merge is not None:
         scene = scene.replace(**{"network.merge": _merge_option(args.merge).label})
-    if args.cooperative is not None:
+    if _cooperative_change(args):
         scene = scene.replace(**_cooperative_change(args))
     return _run_common(scene, args)
 
@@ -532,12 +532,16 @@ def _cooperative_argument(sp):
                     help="cooperative imbibition: none, all, or a comma list of b (two "
                          "menisci), c (meniscus meets a pendular ring), d (ring merger, "
                          "snap-off); default: the preset's (all for grains)")
+    sp.add_argument("--ring-water", action="store_true",
+                    help="count the pendular-ring water at the grain contacts in S")
 
 
 def _cooperative_change(args) -> dict:
-    """{'invasion.cooperative': label} of a --cooperative option (UsageError if bad)."""
+    """{'invasion.cooperative': label} of a --cooperative option (UsageError if bad), and
+    'invasion.ring_water' for --ring-water."""
+    ring = {"invasion.ring_water": True} if getattr(args, "ring_water", False) else {}
     if getattr(args, "cooperative", None) is None:
-        return {}
+        return ring
     from .invasion.cooperative import mechanisms_label, parse_mechanisms
 
     try:
@@ -545,7 +549,7 @@ def _cooperative_change(args) -> dict:
     except ValueError as exc:
         raise UsageError(f"--cooperative {args.cooperative}: "
                          + str(exc).replace("cooperative: ", "", 1)) from None
-    return {"invasion.cooperative": mechanisms_label(mech)}
+    return {"invasion.cooperative": mechanisms_label(mech), **ring}
 
 
 def _merge_argument(sp):

@@ -270,7 +270,8 @@ def get_curves(scene: Scene, network, cache: StageCache, packing=None):
                              preset=convention(scene), protocol=inv["protocol"],
                              pc_steps=inv["pc_steps"],
                              sweeps=inv["sweeps"] if inv["protocol"] == "sweeps" else None,
-                             cooperative=cooperative_mechanisms(scene), packing=packing)
+                             cooperative=cooperative_mechanisms(scene), packing=packing,
+                             ring_water=inv.get("ring_water", False))
 
     key = stage_keys(scene)["invasion"]
     n_hits = len(cache.hits)

@@ -223,6 +223,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "entry-pressure conventions (granpore.invasion.conventions); grains "
                       "also merges pores (overlap:1 unless [network] merge is set) and fills "
                       "cooperatively"),
+        "ring_water": Key((bool,), False, None, "true or false",
+                          "count the pendular-ring water at the grain contacts in S "
+                          "(granpore.invasion.ring_water; exact event curves)"),
         "cooperative": Key((str,), "preset", lambda v: _cooperative_ok(v),
                            "preset, none, all, or a comma list of b, c, d",
                            "cooperative imbibition (granpore.invasion.cooperative): b two "
@@ -393,6 +396,8 @@ class Scene:
         for k in CONTACT_ANGLES:                  # zero angles: the hashes of before
             if d["material"].get(k) == 0:
                 d["material"].pop(k, None)
+        if not d["invasion"].get("ring_water", False):   # off: the hashes of before the key
+            d["invasion"].pop("ring_water", None)
         if "cooperative" in d["invasion"]:   # no cooperation: the hashes of before the key
             from .invasion.cooperative import mechanisms_label, parse_mechanisms
 
@@ -587,6 +592,10 @@ def _cross_checks(d: dict[str, Any], path: Path | None) -> None:
                          f"{d['invasion']['preset']!r}) with protocol "
                          f"{d['invasion']['protocol']!r}: cooperative filling runs the exact "
                          "event protocol only (protocol = 'event', or cooperative = 'none')")
+    if d["invasion"]["ring_water"] and d["invasion"]["protocol"] != "event":
+        raise SceneError(f"invasion.ring_water: true with protocol "
+                         f"{d['invasion']['protocol']!r}: ring water is counted on the exact "
+                         "event curves only (protocol = 'event')")
     inv = d["invasion"]["processes"]
     if len(set(inv)) != len(inv):
         raise SceneError(f"invasion.processes: {inv!r} lists a process twice")

@@ -303,7 +303,7 @@ def _merge(parent, head, tail, nxt, a, b):
 
 @njit(cache=True)
 def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trapped, vis, grp,
-                 nxt, stamp, parent, head, tail, live, buf):
+                 nxt, stamp, parent, head, tail, live, buf, trap_level, level):
     """Mark the air pieces that the seeds' changes cut off from the top reservoir (see the
     module docstring). vis/grp/nxt/buf are per-pore scratch arrays, parent/head/tail/live
     per-seed ones (at least ns + 1 long); stamp is new per call. Returns the number of
@@ -404,6 +404,7 @@ def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trappe
         if top_hit and r == rt:
             continue
         trapped[x] = True
+        trap_level[x] = level
     return expanded
 
 
@@ -468,9 +469,10 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
-    throat_level, n_pushes, n_expanded): per level the threshold and the internal water
-    volume after it; final phases; per pore the level that filled it (-1) and the criterion
-    (0 body, 1 (b), 2 (c)); per throat the level that filled it by (d) (-1).
+    throat_level, trap_level, n_pushes, n_expanded): per level the threshold and the
+    internal water volume after it; final phases; per pore the level that filled it (-1) and
+    the criterion (0 body, 1 (b), 2 (c)); per throat the level that filled it by (d) (-1);
+    per pore the level after which its air was trapped (-1 trapped at the start, -2 never).
     """
     m = water0.size
     nt = tp.shape[0]
@@ -488,7 +490,11 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                 for e in range(6):
                     wet[eid[pu_u[k], e]] = True
     trapped = np.zeros(m, np.bool_)
+    trap_level = np.full(m, -2, np.int64)      # level after which each air pore was trapped
     _initial_air(tp, t_open, filled, water, top, pt_ptr, pt_t, trapped)
+    for p in range(m):
+        if trapped[p]:
+            trap_level[p] = -1
     fill_level = np.full(m, -1, np.int64)
     pore_kind = np.full(m, -1, np.int64)
     throat_level = np.full(nt, -1, np.int64)
@@ -691,7 +697,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                 s_live = np.empty(2 * (ns + 1), np.int64)
             n_expanded += _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t,
                                        trapped, vis, grp, nxt, stamp, s_parent, s_head, s_tail,
-                                       s_live, s_buf)
+                                       s_live, s_buf, trap_level, level)
         if nlev == lev_k.size:
             a1 = np.empty(2 * nlev, np.float64)
             a2 = np.empty(2 * nlev, np.float64)
@@ -703,4 +709,4 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
         nlev += 1
         level += 1
     return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
-            fill_level, pore_kind, throat_level, n_pushes, n_expanded)
+            fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)

@@ -62,13 +62,19 @@ films on dry grains and no condensation.
 
 2. Ring water in the saturation
 -------------------------------
-Decision (specified, not built yet): ring water should count in S, switchable. The toroidal
-volume V(e, kappa) of each existing ring (`ring_geometry.ring_volume`,
-`ring_water_in_units`) would be taken from the void of the units around its edge in
-proportion to their dihedral angles at e (exact for a toroid: a unit's two faces through e
-are planes through the ring's axis), only from air units, capped at a unit's void. Today S
-counts whole units only (as every other curve): the pendular water of the contacts is left
-out, so S is low by that amount at the dry end and near the air-entry end.
+Decision: ring water counts in S when asked (switch ``ring_water``, off = today's S; built
+in `granpore.invasion.ring_water`). The toroidal volume V(e, kappa) of each existing ring is
+taken from the void of the units around its edge in proportion to their dihedral angles at
+e (exact for a toroid: a unit's two faces through e are planes through the ring's axis);
+only air units count ring shares (a water unit already counts its whole void); reservoir
+units do not count (as today). In a unit whose air is trapped the ring water keeps its
+value at the trapping point: trapped air is incompressible, so the water around it cannot
+grow as Pc falls. Drainage counts the rings of every drained unit (a gapped ring ruptures
+where kappa passes its limit), so with the switch on the drainage curve's low-S end rises
+by the ring water of the contacts, and the main imbibition starts from the same S. The
+caps of face menisci bulging into air units are not counted (as today). The per-unit cap at
+the void is not imposed; the ring water's share of the void of the air units left at the
+end is reported.
 
 3. The filling criteria and what each fills
 -------------------------------------------
@@ -244,6 +250,17 @@ class CooperativeGeometry:
     kc: np.ndarray
     kd: np.ndarray
     timings: dict = field(default_factory=dict)
+    unit_x: np.ndarray | None = None      # (U, 4, 3) sphere centres [m] of each unit
+    unit_r: np.ndarray | None = None      # (U, 4) sphere radii [m]
+    rings: object = None                  # ring_geometry.UnitRings (ring water), lazily
+
+    def unit_rings(self):
+        """The ring families of every unit edge (`ring_geometry.UnitRings`), computed once."""
+        if self.rings is None:
+            from .ring_geometry import UnitRings
+
+            self.rings = UnitRings(self.unit_x, self.unit_r, float(np.radians(self.theta_deg)))
+        return self.rings
 
     def check(self, network: PoreNetwork, theta_deg: float, mech) -> None:
         """NetworkError/ValueError if this geometry was not computed for `network`, the
@@ -380,7 +397,8 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
                                    np.ascontiguousarray(unit_pore, np.int64), eid,
                                    ug.edge_kappa_max, unit_throat,
                                    throat_unit.astype(np.int64), throat_face.astype(np.int64),
-                                   ug.kb, ug.kc, ug.kd, {**timings, "reused": True})
+                                   ug.kb, ug.kc, ug.kd, {**timings, "reused": True},
+                                   ug.unit_x, ug.unit_r, ug.rings)
     t = time.perf_counter()
     rings = rg.UnitRings(X, R, th) if {"c", "d"} & set(mech) else None
     kmax = np.full(n_edges, np.inf)
@@ -403,4 +421,4 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
                                np.ascontiguousarray(unit_pore, np.int64), eid, kmax,
                                unit_throat, throat_unit.astype(np.int64),
                                throat_face.astype(np.int64), parts["b"], parts["c"],
-                               parts["d"], timings)
+                               parts["d"], timings, X, R, rings)

@@ -25,6 +25,16 @@ def _csr(keys: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.n
     return indptr, np.ascontiguousarray(values[order], np.int64)
 
 
+def drainage_curvature(initial, gamma: float) -> float | None:
+    """The largest kappa = Pc / gamma [1/m] the drainage before a main / scanning imbibition
+    reached (the initial Curve's largest point, or a State's pc), or None."""
+    if isinstance(initial, Curve) and initial.direction == "drainage" and initial.pc.size:
+        return float(np.max(initial.pc)) / gamma
+    if isinstance(initial, State) and initial.pc is not None:
+        return float(initial.pc) / gamma
+    return None
+
+
 def residual_rings(geometry: CooperativeGeometry, initial, gamma: float) -> np.ndarray:
     """(E,) edges holding a ring at the start of a main / scanning imbibition: every edge
     whose gap limit kappa_max was never exceeded by the drainage before it (touching and
@@ -34,21 +44,21 @@ def residual_rings(geometry: CooperativeGeometry, initial, gamma: float) -> np.n
     km = geometry.edge_kappa_max
     if initial is None:
         return np.zeros(km.size, bool)
-    pc_max = None
-    if isinstance(initial, Curve) and initial.direction == "drainage" and initial.pc.size:
-        pc_max = float(np.max(initial.pc))
-    elif isinstance(initial, State) and initial.pc is not None:
-        pc_max = float(initial.pc)
-    if pc_max is None:
+    kap = drainage_curvature(initial, gamma)
+    if kap is None:
         return np.isposinf(km)
-    return km >= pc_max / gamma
+    return km >= kap
 
 
 def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, mech,
                            conv: Convention, gamma: float, water0: np.ndarray,
-                           pc_start: float | None, wet0: np.ndarray, name: str) -> Curve:
+                           pc_start: float | None, wet0: np.ndarray, name: str,
+                           ring_water: bool = False,
+                           kappa_initial: float | None = None) -> Curve:
     """One cooperative imbibition (exact event curve) from phases `water0` with rings on the
-    edges `wet0`; `mech` the mechanisms on. See `granpore.invasion.cooperative`."""
+    edges `wet0` (at curvature `kappa_initial` [1/m], for the ring water of the start);
+    `mech` the mechanisms on. See `granpore.invasion.cooperative` (ring water:
+    `granpore.invasion.ring_water`)."""
     from ._coop_engine import cooperative_run
     from .graph import topology
 
@@ -75,8 +85,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                           "b" in mech, "c" in mech, "d" in mech,
                           np.ascontiguousarray(water0, bool), np.ascontiguousarray(wet0, bool),
                           network.pore_top, network.pore_bottom, network.pore_volume, intl)
-    (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level, n_push,
-     n_exp) = out
+    (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
+     trap_level, n_push, n_exp) = out
     vint = float(network.pore_volume[intl].sum())
     run = np.minimum.accumulate(np.concatenate(
         [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
@@ -94,7 +104,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
              "throats_closed": int((throat_level >= 0).sum()), "snap_off": int(snap.sum()),
              "heap_pushes": int(n_push), "trap_search_steps": int(n_exp),
              "restarts": 0}
-    return Curve(
+    curve = Curve(
         process=name, pc=np.ascontiguousarray(pc), saturation=np.ascontiguousarray(sat),
         phase_water=water, trapped_water=water & ~connw, trapped_air=trapped & ~water,
         gamma=gamma, preset=conv.name, convention_spec=asdict(conv), direction="imbibition",
@@ -102,6 +112,14 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
         initial_water=np.ascontiguousarray(water0, bool).copy(), s_initial=s0,
         pc_start=pc_start, stats=stats, throat_water=snap,
         graph=(topo, t_open[topo.throat]))
+    if not ring_water:
+        return curve
+    from .ring_water import imbibition_edge_levels, with_ring_water
+
+    lev = imbibition_edge_levels(geometry, water0, curve.pore_event, wet0, throat_level)
+    return with_ring_water(curve, network, geometry, edge_level=lev,
+                           kappa_initial=kappa_initial, initial_wet=lev < 0,
+                           trap_point=trap_level)
 
 
 def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):

@@ -47,7 +47,8 @@ from .graph import labels, topology
 def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Convention = "paper",
              initial: Curve | State | None = None, pc=None, name: str | None = None,
              protocol: str | None = None, sweeps=None,
-             receding_angle_deg: float | None = None) -> Curve:
+             receding_angle_deg: float | None = None, ring_water: bool = False,
+             geometry=None, packing=None) -> Curve:
     """Air invades from the top reservoir as Pc rises.
 
     Parameters
@@ -76,20 +77,46 @@ def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Conven
         convention's (0 for the presets). See `contact_angle` for what this tube rule
         ignores in sphere packings.
 
+    ring_water : bool, default False
+        Count the pendular-ring water of the drained units' contacts in S
+        (`granpore.invasion.ring_water`; needs `geometry` or `packing`).
+    geometry, packing
+        The `cooperative_geometry` of the network (or the packing to compute it from).
+
     Returns
     -------
     Curve
         The drainage curve (Pc [Pa], S), phases, trapped masks, per-unit Pc.
     """
     conv = _with_angles(preset, receding_angle_deg, None)
-    return _run(network, "drainage", gamma, conv, initial, pc, name, protocol, sweeps)
+    curve = _run(network, "drainage", gamma, conv, initial, pc, name, protocol, sweeps)
+    if not ring_water:
+        return curve
+    from .ring_water import with_ring_water
+
+    geometry = _ring_geometry(network, geometry, packing, conv.advancing_angle_deg, ())
+    return with_ring_water(curve, network, geometry)
+
+
+def _ring_geometry(network, geometry, packing, theta, mech):
+    """The given geometry, or one computed from `packing` (ValueError without either)."""
+    if geometry is not None:
+        return geometry
+    if packing is None:
+        raise ValueError("ring_water / cooperative: needs the sphere geometry: pass packing= "
+                         "(the packing the network was built from) or "
+                         "geometry=cooperative_geometry(network, packing)")
+    from .cooperative import cooperative_geometry
+
+    return cooperative_geometry(network, packing, mechanisms=mech, advancing_angle_deg=theta)
 
 
 def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
                preset: str | Convention = "paper", initial: Curve | State | None = None,
                pc=None, name: str | None = None, protocol: str | None = None,
                sweeps=None, advancing_angle_deg: float | None = None,
-               cooperative="preset", geometry=None, packing=None) -> Curve:
+               cooperative="preset", geometry=None, packing=None,
+               ring_water: bool = False) -> Curve:
     """Water invades from the bottom reservoir as Pc falls.
 
     Parameters are those of `drainage` (initial None: S = 0), except:
@@ -109,6 +136,9 @@ def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
         across runs: it costs tens of network builds).
     packing : Packing, optional
         The packing the network was built from (to compute `geometry` when not given).
+    ring_water : bool, default False
+        Count the pendular-ring water in S (`granpore.invasion.ring_water`; exact event
+        curve; needs `geometry` or `packing`).
 
     Returns
     -------
@@ -120,36 +150,37 @@ def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
     from .cooperative import parse_mechanisms
 
     mech = parse_mechanisms(cooperative, conv)
-    if mech:
+    if mech or ring_water:      # ring water needs the trapping time: the cooperative engine
         return _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech,
-                                geometry, packing)
+                                geometry, packing, ring_water)
     return _run(network, "imbibition", gamma, conv, initial, pc, name, protocol, sweeps)
 
 
 def _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech, geometry,
-                     packing) -> Curve:
+                     packing, ring_water=False) -> Curve:
     """Checked arguments, the geometry, the start state and its rings, then the engine."""
     from .cooperative import cooperative_geometry
-    from .cooperative_engine import cooperative_imbibition, residual_rings
+    from .cooperative_engine import cooperative_imbibition, drainage_curvature, residual_rings
 
     if not isinstance(network, PoreNetwork):
         raise ValueError(f"network: {type(network).__name__}, allowed a PoreNetwork")
     gamma = _check_gamma(gamma)
+    what = f"cooperative: {','.join(mech)!r}" if mech else "ring_water"
     if pc is not None or protocol not in (None, "event"):
-        raise ValueError(f"cooperative: {','.join(mech)!r} with protocol {protocol!r}: "
-                         "cooperative filling runs the exact event protocol only (pc=None)")
+        raise ValueError(f"{what} with protocol {protocol!r}: cooperative filling and ring "
+                         "water run the exact event protocol only (pc=None)")
     if geometry is None:
         if packing is None:
-            raise ValueError(f"cooperative: {','.join(mech)!r} needs the sphere geometry: "
-                             "pass packing= (the packing the network was built from) or "
-                             "geometry=cooperative_geometry(network, packing), or "
-                             "cooperative='none'")
+            raise ValueError(f"{what} needs the sphere geometry: pass packing= (the packing "
+                             "the network was built from) or geometry=cooperative_geometry("
+                             "network, packing), or cooperative='none'")
         geometry = cooperative_geometry(network, packing, mechanisms=mech,
                                         advancing_angle_deg=conv.advancing_angle_deg)
     water0, pc_start, src = _initial(network, "imbibition", initial)
     wet0 = residual_rings(geometry, initial, gamma)
     return cooperative_imbibition(network, geometry, mech, conv, gamma, water0, pc_start,
-                                  wet0, name or _name("imbibition", initial, src))
+                                  wet0, name or _name("imbibition", initial, src),
+                                  ring_water, drainage_curvature(initial, gamma))
 
 
 def _with_angles(preset, receding, advancing) -> Convention:
@@ -199,7 +230,7 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
                   include_parents: bool = False, sweeps=None,
                   receding_angle_deg: float | None = None,
                   advancing_angle_deg: float | None = None, cooperative="preset",
-                  geometry=None, packing=None) -> dict[str, Curve]:
+                  geometry=None, packing=None, ring_water: bool = False) -> dict[str, Curve]:
     """Run the asked processes, chaining main curves from the primary of the other kind.
 
     main_drainage starts from the end of primary_imbibition, main_imbibition from the end of
@@ -219,6 +250,9 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
     cooperative, geometry, packing
         Cooperative filling of every imbibition (see `imbibition`); the geometry is
         computed once (from `packing`) and shared by the imbibition processes.
+    ring_water : bool, default False
+        Count the pendular-ring water in the S of every curve (drainage and imbibition;
+        exact event curves; `granpore.invasion.ring_water`).
     """
     conv = _with_angles(preset, receding_angle_deg, advancing_angle_deg)
     from .cooperative import cooperative_geometry, parse_mechanisms
@@ -238,12 +272,17 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
     if mech and protocol != "event":
         raise ValueError(f"cooperative: {','.join(mech)!r} with protocol {protocol!r}: "
                          "cooperative filling runs the exact event protocol only")
-    if mech and geometry is None and packing is not None and need & {
-            "primary_imbibition", "main_imbibition"}:
+    if ring_water and protocol != "event":
+        raise ValueError(f"ring_water: with protocol {protocol!r}: ring water is counted on "
+                         "the exact event curves only")
+    if (mech or ring_water) and geometry is None and packing is not None and (
+            ring_water or need & {"primary_imbibition", "main_imbibition"}):
         geometry = cooperative_geometry(network, packing, mechanisms=mech,
                                         advancing_angle_deg=conv.advancing_angle_deg)
     kw = dict(gamma=gamma, preset=conv)
-    ikw = dict(cooperative=mech, geometry=geometry, packing=packing)
+    ikw = dict(cooperative=mech, geometry=geometry, packing=packing, ring_water=ring_water)
+    dkw = dict(geometry=geometry, packing=packing, ring_water=ring_water) if ring_water \
+        else {}
     pkw = {} if protocol != "sweeps" else dict(protocol="sweeps", sweeps=sweeps)
     event: dict[str, Curve] = {}
     out: dict[str, Curve] = {}
@@ -254,7 +293,7 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
         parent = {"main_imbibition": "primary_drainage",
                   "main_drainage": "primary_imbibition"}.get(p)
         if protocol == "event":
-            extra = ikw if fn is imbibition else {}
+            extra = ikw if fn is imbibition else dkw
             out[p] = fn(network, initial=out.get(parent), name=p, **kw, **extra)
             continue
         if pc_steps is None or isinstance(pc_steps, int | np.integer):

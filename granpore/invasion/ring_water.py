@@ -1,0 +1,187 @@
+"""Pendular-ring water in the saturation (switch ``ring_water``; the rule of section 2 of
+`granpore.invasion.cooperative`).
+
+A ring on edge e (a sphere pair) at curvature kappa = Pc / gamma [1/m] holds the toroidal
+volume V_e(kappa) (`ring_geometry.UnitRings.volume`; zero where the ring cannot exist: a gap
+beyond its limit); a unit around e holds the share of it given by its dihedral angle at e
+over 2 pi (exact for a toroid: the unit's faces through e are planes through the ring's
+axis). Ring water counts only in air units that count in S (internal ones): a water unit
+already counts its whole void. Which rings exist:
+
+* imbibition (the cooperative engine): the edges of water bodies (water units, filled
+  throats) from the point they got water, and the residual rings of the start state; in a
+  unit whose air is trapped the ring water stays what it was at the trapping point (the
+  trapped air is incompressible: the water around it cannot grow);
+* drainage: every edge of a drained unit (the unit was water, so its contacts keep their
+  wedge water; a gapped ring ruptures where kappa passes its limit, V = 0 beyond).
+
+S at point k is then (V_water_units + sum of active ring shares at kappa_k) / V_internal.
+The sum over points uses one table of V_e on a log grid of kappa spanning the curve's points
+(its ends are grid nodes) and linear interpolation between nodes: the shares active at a
+point are accumulated per node by one cumulative sum over the points, so the cost is one
+ring evaluation per node and unit edge plus O(units x nodes). The per-unit cap at the void
+is not applied inside the sum; the ring water's share of the void of the air units left at
+the end is reported (``stats["ring_water_air_fill"]``; it must stay well below 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .cooperative import CooperativeGeometry
+
+GRID = 32      # nodes of the kappa table (log-spaced; linear interpolation between them)
+
+
+def _table(geometry: CooperativeGeometry, kappas: np.ndarray) -> np.ndarray:
+    """(U, 6, G) ring share [m^3] of every unit edge at each kappa (0: no ring)."""
+    from .ring_geometry import dihedral_fractions
+
+    rings = geometry.unit_rings()
+    frac = dihedral_fractions(geometry.unit_x)
+    out = np.empty(geometry.edge_id.shape + (kappas.size,))
+    with np.errstate(invalid="ignore"):
+        for j, k in enumerate(kappas):
+            out[:, :, j] = np.nan_to_num(rings.volume(float(k)), nan=0.0) * frac
+    return np.nan_to_num(out, nan=0.0)
+
+
+def _grid(kap: np.ndarray, n: int) -> np.ndarray:
+    lo, hi = float(np.min(kap)), float(np.max(kap))
+    if not (lo > 0) or lo == hi:
+        return np.unique(np.clip(kap, 1e-300, None))
+    return np.geomspace(lo, hi, n)
+
+
+def ring_saturation(geometry: CooperativeGeometry, kap: np.ndarray, unit_start: np.ndarray,
+                    unit_end: np.ndarray, edge_level: np.ndarray, internal_units: np.ndarray,
+                    v_internal: float, unit_frozen=None) -> np.ndarray:
+    """(P,) ring water / V_internal at each point k (curvature kap[k] [1/m]): unit u counts
+    at points unit_start[u] <= k < unit_end[u], the ring on its edge e from point
+    max(edge_level[e], 0) on (edge_level -1: from the start); from point unit_frozen[u] on
+    (its air trapped; None: never) its rings keep their value at that point."""
+    npts = kap.size
+    if npts == 0 or v_internal <= 0:
+        return np.zeros(npts)
+    g = _grid(kap, GRID)
+    tab = _table(geometry, g)                                    # (U, 6, G)
+    u = np.flatnonzero(internal_units)
+    start = np.maximum(unit_start[u, None], np.maximum(edge_level[geometry.edge_id[u]], 0))
+    end = np.broadcast_to(unit_end[u, None], start.shape).copy()
+    frozen = np.full(start.shape, npts) if unit_frozen is None else \
+        np.broadcast_to(np.minimum(unit_frozen[u, None], npts), start.shape)
+    # the value at the trapping point stays until the unit ends (it never fills, trapped)
+    hold = (frozen < end) & (start <= frozen)
+    end = np.where(frozen < end, np.minimum(end, frozen + 1), end)
+    keep = start < end
+    uu = np.broadcast_to(u[:, None], start.shape)
+    ee = np.broadcast_to(np.arange(6)[None, :], start.shape)
+    acc = np.zeros((npts + 1, g.size))
+    np.add.at(acc, start[keep], tab[uu[keep], ee[keep]])
+    np.add.at(acc, end[keep], -tab[uu[keep], ee[keep]])
+    acc = np.cumsum(acc, axis=0)[:npts]                          # active shares per node
+    rows = np.arange(npts)
+    if g.size == 1:
+        s = acc[:, 0].copy()
+        wts = None
+    else:
+        j = np.clip(np.searchsorted(g, kap, side="right") - 1, 0, g.size - 2)
+        w = np.clip((kap - g[j]) / (g[j + 1] - g[j]), 0.0, 1.0)
+        s = (1.0 - w) * acc[rows, j] + w * acc[rows, j + 1]
+        wts = (j, w)
+    if hold.any():                                               # frozen rings
+        fk = frozen[hold]
+        v = tab[uu[hold], ee[hold]]
+        if wts is None:
+            val = v[:, 0]
+        else:
+            j, w = wts
+            val = (1.0 - w[fk]) * v[np.arange(fk.size), j[fk]] \
+                + w[fk] * v[np.arange(fk.size), j[fk] + 1]
+        const = np.zeros(npts + 1)
+        np.add.at(const, fk + 1, val)
+        s = s + np.cumsum(const)[:npts]
+    return s / v_internal
+
+
+def direct_ring_water(geometry: CooperativeGeometry, kappa: float, unit_air: np.ndarray,
+                      edge_wet: np.ndarray, internal_units: np.ndarray) -> np.ndarray:
+    """(U,) ring water [m^3] in each internal air unit at kappa, evaluated exactly (no table):
+    the reference of `ring_saturation` and the start state of a main imbibition."""
+    from .ring_geometry import ring_water_in_units
+
+    wet = np.asarray(edge_wet, bool)[geometry.edge_id]
+    v = ring_water_in_units(geometry.unit_x, geometry.unit_r, float(kappa), wet,
+                            float(np.radians(geometry.theta_deg)),
+                            rings=geometry.unit_rings())
+    return np.where(unit_air & internal_units, np.nan_to_num(v, nan=0.0), 0.0)
+
+
+def with_ring_water(curve, network, geometry: CooperativeGeometry, *, edge_level=None,
+                    kappa_initial: float | None = None, initial_wet=None, trap_point=None):
+    """The Curve with ring water added to its saturation (and s_initial), see the module
+    docstring. Imbibition: `edge_level` (E,) the point from which each edge holds a ring (-1
+    from the start, >= P never), `initial_wet` (E,) the start state's rings and
+    `kappa_initial` their curvature, `trap_point` (M,) the point at which each pore's air
+    was trapped (-1 at the start, -2 never); drainage: every edge of a drained unit."""
+    up = geometry.unit_pore
+    intl = network.pore_internal[up]
+    vint = float(network.pore_volume[network.pore_internal].sum())
+    kap = curve.pc / curve.gamma
+    npts = kap.size
+    ev = curve.pore_event[up]
+    air0 = ~curve.initial_water[up]
+    if curve.direction == "imbibition":
+        start = np.where(air0, 0, npts)
+        end = np.where(ev >= 0, ev, npts)
+        lev = np.asarray(edge_level, np.int64)
+    else:
+        start = np.where(air0, 0, np.where(ev >= 0, ev, npts))
+        end = np.full(up.size, npts)
+        lev = np.full(geometry.edge_kappa_max.size, -1, np.int64)
+    frozen = None
+    if trap_point is not None:
+        tpu = np.asarray(trap_point, np.int64)[up]
+        frozen = np.where(tpu == -2, npts, np.maximum(tpu, 0))
+    s_ring = ring_saturation(geometry, kap, start, end, lev, intl, vint, frozen)
+    s0 = 0.0
+    if curve.direction == "imbibition" and initial_wet is not None and kappa_initial \
+            and np.isfinite(kappa_initial) and vint > 0:
+        s0 = float(direct_ring_water(geometry, kappa_initial, air0, initial_wet, intl).sum()
+                   / vint)
+    fill = 0.0
+    if npts:                     # ring water against the void of the air units at the end
+        air_end = intl & ((start < npts) & (end >= npts))
+        pores = np.unique(up[air_end])
+        v_air = float(network.pore_volume[pores].sum())
+        fill = float(s_ring[-1] * vint / v_air) if v_air > 0 else 0.0
+    stats = {**curve.stats, "ring_water": True,
+             "ring_water_final": float(s_ring[-1]) if npts else s0,
+             "ring_water_air_fill": fill}
+    return replace(curve, saturation=curve.saturation + s_ring, s_initial=curve.s_initial + s0,
+                   stats=stats, graph=curve._graph)
+
+
+def imbibition_edge_levels(geometry: CooperativeGeometry, water0: np.ndarray,
+                           pore_event: np.ndarray, wet0: np.ndarray, throat_event=None,
+                           never: int = 2**62) -> np.ndarray:
+    """(E,) the point from which each edge holds a ring in an imbibition: -1 for the start
+    state's rings (`wet0`) and the edges of units water at the start, else the first point
+    at which a unit around it filled (pore_event) or a throat on it closed (throat_event,
+    (T,) point index or -1), `never` otherwise."""
+    from ._coop_engine import EIDX, FACES
+
+    up = geometry.unit_pore
+    lev = np.full(geometry.edge_kappa_max.size, never, np.int64)
+    lev[np.asarray(wet0, bool)] = -1
+    ev = np.where(water0[up], -1, np.where(pore_event[up] >= 0, pore_event[up], never))
+    np.minimum.at(lev, geometry.edge_id.ravel(), np.repeat(ev, 6))
+    if throat_event is not None:
+        t = np.flatnonzero((np.asarray(throat_event) >= 0) & (geometry.throat_unit >= 0))
+        u, f = geometry.throat_unit[t], geometry.throat_face[t]
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            e = geometry.edge_id[u, EIDX[FACES[f, i], FACES[f, j]]]
+            np.minimum.at(lev, e, np.asarray(throat_event)[t])
+    return lev
