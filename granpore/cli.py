@@ -259,6 +259,14 @@ def _run_common(scene, args) -> int:
     what = "pores (merged)" if res.network.merged else "pore units"
     print(f"{scene.name}: {res.network.n_pores} {what}, {res.network.n_throats} throats; "
           + ", ".join(f"{k} {'cached' if v else 'computed'}" for k, v in res.cached.items()))
+    for name, c in res.curves.items():
+        st = c.stats
+        if "cooperative" in st:
+            print(f"{name}: cooperative filling ({st['cooperative']}): {st['filled_by_b']} "
+                  f"filled by two menisci (b), {st['filled_by_c']} by meniscus-ring (c), "
+                  f"{st['snap_off']} throats snapped off (d)")
+        if st.get("ring_water"):
+            print(f"{name}: ring water {st['ring_water_final']:.4f} of S at the end")
     _print_fits(res)
     if res.comparison is not None:
         from .compare import comparison_table
