@@ -896,3 +896,16 @@ def branch_table_kernel(R1, R2, d, c, u_table):
             r2, k = _r2_kappa(R1[e], R2[e], d[e], math.exp(u_table[e, i]), c[e])
             out[e, i] = math.asinh((k if r2 > 0 else -np.inf) * sc)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def ring_r1_table(E, UT, AT, kappas):
+    """(N, K) meridian radius r1 [m] of the ring on each of N edges (E (N, 7), tables UT, AT
+    (N, G) as `UnitRings.packed` rows) at each curvature kappas[k] [1/m] (`ring_at_scalar`;
+    NaN where no ring): the ring-water table."""
+    n = E.shape[0]
+    out = np.empty((n, kappas.size))
+    for i in range(n):
+        for k in range(kappas.size):
+            out[i, k] = ring_at_scalar(kappas[k], E[i], UT[i], AT[i])[0]
+    return out

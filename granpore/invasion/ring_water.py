@@ -36,16 +36,33 @@ GRID = 32      # nodes of the kappa table (log-spaced; linear interpolation betw
 
 
 def _table(geometry: CooperativeGeometry, kappas: np.ndarray) -> np.ndarray:
-    """(U, 6, G) ring share [m^3] of every unit edge at each kappa (0: no ring)."""
-    from .ring_geometry import dihedral_fractions
+    """(U, 6, G) ring share [m^3] of every unit edge at each kappa (0: no ring): the ring
+    inversions compiled (`_ring_kernels.ring_r1_table`), the toroidal volume closed form
+    (`ring_geometry.ring_volume`) vectorised."""
+    from ._ring_kernels import ring_r1_table
+    from .ring_geometry import dihedral_fractions, ring_volume
 
     rings = geometry.unit_rings()
+    E, UT, AT = rings.packed()
+    # one ring per edge: evaluate each edge once (at its first unit) and share it
+    ids = geometry.edge_id.ravel()
+    first = np.full(geometry.edge_kappa_max.size, -1, np.int64)
+    first[ids[::-1]] = np.arange(ids.size)[::-1]
+    have = first >= 0
+    sel = first[have]
+    G = UT.shape[-1]
+    r1 = ring_r1_table(np.ascontiguousarray(E.reshape(-1, 7)[sel]),
+                       np.ascontiguousarray(UT.reshape(-1, G)[sel]),
+                       np.ascontiguousarray(AT.reshape(-1, G)[sel]),
+                       np.ascontiguousarray(kappas, np.float64))        # (E', K)
+    th = float(np.radians(geometry.theta_deg))
+    Es = E.reshape(-1, 7)[sel]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v_edge = ring_volume(Es[:, 0, None], Es[:, 1, None], Es[:, 2, None], r1, th)
+    table = np.zeros((geometry.edge_kappa_max.size, kappas.size))
+    table[have] = np.nan_to_num(v_edge, nan=0.0)
     frac = dihedral_fractions(geometry.unit_x)
-    out = np.empty(geometry.edge_id.shape + (kappas.size,))
-    with np.errstate(invalid="ignore"):
-        for j, k in enumerate(kappas):
-            out[:, :, j] = np.nan_to_num(rings.volume(float(k)), nan=0.0) * frac
-    return np.nan_to_num(out, nan=0.0)
+    return np.nan_to_num(table[geometry.edge_id] * frac[..., None], nan=0.0)
 
 
 def _grid(kap: np.ndarray, n: int) -> np.ndarray:
