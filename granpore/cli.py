@@ -288,8 +288,9 @@ def cmd_run(args) -> int:
         scene = scene.replace(**angles)
     if args.merge is not None:
         scene = scene.replace(**{"network.merge": _merge_option(args.merge).label})
-    if _cooperative_change(args):
-        scene = scene.replace(**_cooperative_change(args))
+    coop = _cooperative_change(args)
+    if coop:
+        scene = scene.replace(**coop)
     return _run_common(scene, args)
 
 

@@ -92,10 +92,11 @@ def network_flags(scene: Scene) -> tuple[bool, bool]:
 
 
 def merge_spec(scene: Scene):
-    """The scene's MergeSpec ([network] merge)."""
+    """The scene's MergeSpec ([network] merge, "preset" resolved)."""
     from .network.merge import MergeSpec
+    from .scene import merge_label
 
-    return MergeSpec.parse(scene.network.get("merge", "none"))
+    return MergeSpec.parse(merge_label(scene))
 
 
 def network_key(scene: Scene, pore_radius: bool, msp: bool) -> str:

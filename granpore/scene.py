@@ -74,6 +74,8 @@ class Key:
 def _merge_ok(v: str) -> bool:
     from .network.merge import MergeSpec
 
+    if v == "preset":
+        return True
     try:
         MergeSpec.parse(v)
     except ValueError:
@@ -104,9 +106,18 @@ def cooperative_mechanisms(scene: Scene) -> tuple[str, ...]:
 
 def merge_label(scene: Scene) -> str:
     """The scene's merge criterion in canonical form ("none", "throat:0.85", ...)."""
+
+    return resolved_merge(scene.network.get("merge", "preset"), scene.invasion["preset"])
+
+
+def resolved_merge(value: str, preset: str) -> str:
+    """The merge criterion of a [network] merge value in canonical form: "preset" is the
+    preset's (grains: GRAINS_MERGE, the others: none)."""
     from .network.merge import MergeSpec
 
-    return MergeSpec.parse(scene.network.get("merge", "none")).label
+    if value == "preset":
+        value = GRAINS_MERGE if preset == "grains" else "none"
+    return MergeSpec.parse(value).label
 
 
 def _num(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
@@ -209,12 +220,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "internal or layer",
                                  "which units count in S: all non-boundary units, or the "
                                  "paper's stricter choice excluding one layer at each face"),
-        "merge": Key((str,), "none", lambda v: _merge_ok(v),
-                     "none, throat or overlap, optionally with :CONSTANT > 0 (e.g. "
+        "merge": Key((str,), "preset", lambda v: _merge_ok(v),
+                     "preset, none, throat or overlap, optionally with :CONSTANT > 0 (e.g. "
                      "'throat:0.85', 'overlap:1')",
                      "merge the units that split one pore (granpore.network.merge): "
                      "r_ij >= c min(r_i, r_j) (throat, c = 0.85) or inscribed spheres "
-                     "overlapping (overlap, f = 1); at most 20 units per pore"),
+                     "overlapping (overlap, f = 1); at most 20 units per pore; preset: "
+                     "overlap:1 for grains, none for paper and yade"),
     },
     "invasion": {
         "surface_tension": Key(F, 0.072, POS, "> 0", "gamma [N/m]"),
@@ -340,9 +352,6 @@ class Scene:
     def replace(self, **changes: Any) -> Scene:
         """A new validated scene with dotted keys changed: replace(**{'packing.porosity': 0.3})."""
         raw = copy.deepcopy(self.data)
-        if changes.get("invasion.preset") == "grains" and "network.merge" not in changes \
-                and raw["network"].get("merge", "none") == "none":
-            raw["network"].pop("merge", None)        # the grains preset's merge applies
         for dotted, value in changes.items():
             parts = dotted.split(".")
             node = raw
@@ -405,9 +414,7 @@ class Scene:
             if mech:
                 d["invasion"]["cooperative"] = mechanisms_label(mech)
         if "merge" in d["network"]:      # unmerged scenes hash as before the key existed
-            from .network.merge import MergeSpec
-
-            label = MergeSpec.parse(d["network"].pop("merge")).label
+            label = resolved_merge(d["network"].pop("merge"), d["invasion"]["preset"])
             if label != "none":
                 d["merge"] = label
         return d
@@ -532,8 +539,6 @@ def from_dict(raw: dict[str, Any], path: str | Path | None = None) -> Scene:
         for part in sec.split("."):
             target = target.setdefault(part, {})
         _check_section(node, sec, target)
-    if out["invasion"]["preset"] == "grains" and "merge" not in (raw.get("network") or {}):
-        out["network"]["merge"] = GRAINS_MERGE      # the preset's merge unless the scene sets one
     _cross_checks(out, path)
     scene = Scene(out, path)
     scene.size_distribution()  # builds and checks the PSD (sieve files are read here)

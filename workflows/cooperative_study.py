@@ -55,13 +55,14 @@ from _common import (
     write_table,
 )
 from hostun_validation import EXPERIMENT, hostun_scene
+from hostun_validation import fit as vg_fit
 from sweeps_study import AGM_SCENE, agm_schedule, packing_cached
 
 from granpore.compare import mean_curve, pc_grid
 from granpore.invasion import cooperative_geometry, run_processes
 from granpore.network.merge import merge_pores
 from granpore.scene import load_scene
-from granpore.vangenuchten import FitError, fit_van_genuchten, van_genuchten
+from granpore.vangenuchten import van_genuchten
 
 E_MAIN = 1.0e9
 BEAD_RADIUS = 0.5e-3
@@ -111,11 +112,8 @@ def groups(quick: bool = False) -> list[dict]:
 
 
 def fit(curve) -> tuple[float, float]:
-    try:
-        f = fit_van_genuchten(curve)
-        return f.alpha, f.n
-    except (FitError, ValueError):
-        return np.nan, np.nan
+    """(alpha, n) of the curve's Van Genuchten fit (NaN when it cannot be fitted)."""
+    return vg_fit(curve)[:2]
 
 
 THETA_A = 30.0                 # advancing angle of the contact-angle variants [deg]

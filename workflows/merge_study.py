@@ -44,11 +44,11 @@ from _common import (  # noqa: E402
     write_metadata,
     write_table,
 )
+from hostun_validation import fit as vg_fit  # noqa: E402
 from sweeps_study import groups, packing_cached  # noqa: E402
 
 from granpore.invasion import run_processes  # noqa: E402
 from granpore.network.merge import merge_pores  # noqa: E402
-from granpore.vangenuchten import FitError, fit_van_genuchten  # noqa: E402
 
 THROAT = (0.75, 0.80, 0.85, 0.90, 0.95)
 OVERLAP = (0.5, 0.75, 1.0, 1.25)
@@ -69,11 +69,8 @@ def variants():
 
 
 def fit(curve) -> tuple[float, float]:
-    try:
-        f = fit_van_genuchten(curve)
-        return f.alpha, f.n
-    except (FitError, ValueError):
-        return np.nan, np.nan
+    """(alpha, n) of the curve's Van Genuchten fit (NaN when it cannot be fitted)."""
+    return vg_fit(curve)[:2]
 
 
 def measure(g: dict, pk, net) -> list[dict]:

@@ -51,14 +51,30 @@ BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 
 
 @njit(cache=True, inline="always")
+def _room_i(a, n):
+    """a, or a copy of twice its size when it is full (n entries used)."""
+    if n < a.size:
+        return a
+    b = np.empty(2 * a.size + 16, a.dtype)
+    b[:n] = a[:n]
+    return b
+
+
+@njit(cache=True, inline="always")
+def _room_f(a, n):
+    """`_room_i` for a float array."""
+    if n < a.size:
+        return a
+    b = np.empty(2 * a.size + 16, np.float64)
+    b[:n] = a[:n]
+    return b
+
+
+@njit(cache=True, inline="always")
 def _heap_push(hk, hv, n, k, v):
     """Push (key k, item v) on the binary min-heap (hk, hv); grows the arrays when full."""
-    if n == hk.size:
-        nk = np.empty(2 * hk.size, np.float64)
-        nv = np.empty(2 * hv.size, np.int64)
-        nk[:n] = hk[:n]
-        nv[:n] = hv[:n]
-        hk, hv = nk, nv
+    hk = _room_f(hk, n)
+    hv = _room_i(hv, n)
     i = n
     while i > 0:
         p = (i - 1) >> 1
@@ -110,74 +126,31 @@ def _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
     return q != p and connw[q]
 
 
-@njit(cache=True)
-def _push_pore(p, tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, uthroat, eid, wet, filled,
-               connw, kc, kb, use_b, use_c, done_body, done_c, done_b, m, hk, hv, nh):
-    """Push every candidate threshold of air pore p that its state makes available and that
-    is not in the heap yet (body through a water face, (c), (b)); item = kind * m + p."""
-    for k in range(pt_ptr[p], pt_ptr[p + 1]):
-        t = pt_t[k]
-        if not t_open[t]:
-            continue
-        s = 0 if tp[t, 0] == p else 1
-        q = tp[t, 1 - s]
-        if q == p or done_body[t, s]:
-            continue
-        if connw[q] or filled[t]:
-            done_body[t, s] = True
-            hk, hv, nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
-    if use_b or use_c:
-        wf = np.zeros(4, np.bool_)
-        for k in range(pu_ptr[p], pu_ptr[p + 1]):
-            u = pu_u[k]
-            for f in range(4):
-                wf[f] = _face_water(u, f, p, uthroat, tp, t_open, filled, connw)
-            if use_c:
-                for f in range(4):
-                    if not wf[f]:
-                        continue
-                    for mm in range(3):
-                        v = kc[u, f, mm]
-                        if v == v and not done_c[u, f, mm] \
-                                and wet[eid[u, EIDX[FACES[f, mm], f]]]:
-                            done_c[u, f, mm] = True
-                            hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
-            if use_b:
-                for e in range(6):
-                    v = kb[u, e]
-                    if v == v and not done_b[u, e] and wf[EFACES[e, 0]] and wf[EFACES[e, 1]]:
-                        done_b[u, e] = True
-                        hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_B * m + p)
-    return hk, hv, nh
-
-
 @njit(cache=True, inline="always")
 def _air_at_start(q, water, fill_level, level):
     return (not water[q]) or fill_level[q] == level
 
 
-@njit(cache=True)
-def _push_throat(t, tp, t_open, filled, water, fill_level, level, tunit, tface, eid, wet, kd,
-                 done_d, m, hk, hv, nh):
-    """Push the ring-merger (snap-off) corners of throat t that became available (both face
-    edges at the corner wet, both pores air at the level's start); item = 3 m + t."""
-    if filled[t] or not t_open[t]:
+@njit(cache=True, inline="always")
+def _push_corner(t, mm, tp, t_open, filled, water, fill_level, level, tunit, tface, eid, wet,
+                 kd, done_d, m, hk, hv, nh):
+    """Push corner mm of throat t's ring merger (snap-off, item 3 m + t) if it is available
+    and not in the heap yet: both face edges at the corner wet, both pores air at the
+    level's start, the throat open and not filled, a finite kd."""
+    u, f = tunit[t], tface[t]
+    if u < 0 or f < 0 or done_d[t, mm] or filled[t] or not t_open[t]:
+        return hk, hv, nh
+    v = kd[u, f, mm]
+    if not (v == v):
         return hk, hv, nh
     if not (_air_at_start(tp[t, 0], water, fill_level, level)
             and _air_at_start(tp[t, 1], water, fill_level, level)):
         return hk, hv, nh
-    u, f = tunit[t], tface[t]
-    if u < 0 or f < 0:
-        return hk, hv, nh
-    for mm in range(3):
-        c = FACES[f, mm]
-        o1 = FACES[f, (mm + 1) % 3]
-        o2 = FACES[f, (mm + 2) % 3]
-        v = kd[u, f, mm]
-        if v == v and not done_d[t, mm] and wet[eid[u, EIDX[c, o1]]] \
-                and wet[eid[u, EIDX[c, o2]]]:
-            done_d[t, mm] = True
-            hk, hv, nh = _heap_push(hk, hv, nh, -v, 3 * m + t)
+    c = FACES[f, mm]
+    if wet[eid[u, EIDX[c, FACES[f, (mm + 1) % 3]]]] \
+            and wet[eid[u, EIDX[c, FACES[f, (mm + 2) % 3]]]]:
+        done_d[t, mm] = True
+        hk, hv, nh = _heap_push(hk, hv, nh, -v, 3 * m + t)
     return hk, hv, nh
 
 
@@ -249,24 +222,12 @@ def _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat, filled, connw, w
 @njit(cache=True)
 def _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water, fill_level, level, tunit, tface,
                    eid, wet, kd, done_d, m, hk, hv, nh):
-    """Edge g has just got a ring: push the ring-merger corners it completes (listed in ed as
-    t * 3 + corner, finite kd only): both corner edges wet, both pores air at the level's
-    start, the throat open and not filled."""
+    """Edge g has just got a ring: push the ring-merger corners it may complete (listed in
+    ed as t * 3 + corner, finite kd only)."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
-        code = ed[k]
-        t = code // 3
-        mm = code % 3
-        if done_d[t, mm] or filled[t] or not t_open[t]:
-            continue
-        if not (_air_at_start(tp[t, 0], water, fill_level, level)
-                and _air_at_start(tp[t, 1], water, fill_level, level)):
-            continue
-        u, f = tunit[t], tface[t]
-        c = FACES[f, mm]
-        if wet[eid[u, EIDX[c, FACES[f, (mm + 1) % 3]]]] \
-                and wet[eid[u, EIDX[c, FACES[f, (mm + 2) % 3]]]]:
-            done_d[t, mm] = True
-            hk, hv, nh = _heap_push(hk, hv, nh, -kd[u, f, mm], 3 * m + t)
+        hk, hv, nh = _push_corner(ed[k] // 3, ed[k] % 3, tp, t_open, filled, water,
+                                  fill_level, level, tunit, tface, eid, wet, kd, done_d, m,
+                                  hk, hv, nh)
     return hk, hv, nh
 
 
@@ -409,36 +370,6 @@ def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trappe
 
 
 @njit(cache=True)
-def _initial_air(tp, t_open, filled, water, top, pt_ptr, pt_t, trapped):
-    """trapped[p] for air pores not linked to the top reservoir (breadth-first from top)."""
-    m = water.size
-    seen = np.zeros(m, np.bool_)
-    q = np.empty(m, np.int64)
-    n = 0
-    for p in range(m):
-        if top[p] and not water[p]:
-            seen[p] = True
-            q[n] = p
-            n += 1
-    i = 0
-    while i < n:
-        x = q[i]
-        i += 1
-        for k in range(pt_ptr[x], pt_ptr[x + 1]):
-            t = pt_t[k]
-            if not t_open[t] or filled[t]:
-                continue
-            y = tp[t, 1] if tp[t, 0] == x else tp[t, 0]
-            if water[y] or seen[y]:
-                continue
-            seen[y] = True
-            q[n] = y
-            n += 1
-    for p in range(m):
-        trapped[p] = (not water[p]) and not seen[p]
-
-
-@njit(cache=True)
 def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
     reconnecting); appends every newly connected pore to out. Returns the new count."""
@@ -465,7 +396,7 @@ def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit,
                     tface, tu2, tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c,
-                    use_d, water0, wet0, top, bottom, vol, intl):
+                    use_d, water0, connw0, trapped0, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -479,22 +410,14 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
     water = water0.copy()
     filled = np.zeros(nt, np.bool_)
     wet = wet0.copy()
-    connw = np.zeros(m, np.bool_)
-    scratch = np.empty(m, np.int64)
-    for p in range(m):
-        if bottom[p] and water[p] and not connw[p]:
-            _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, scratch, 0)
+    connw = connw0.copy()
     for p in range(m):
         if water[p]:
             for k in range(pu_ptr[p], pu_ptr[p + 1]):
                 for e in range(6):
                     wet[eid[pu_u[k], e]] = True
-    trapped = np.zeros(m, np.bool_)
-    trap_level = np.full(m, -2, np.int64)      # level after which each air pore was trapped
-    _initial_air(tp, t_open, filled, water, top, pt_ptr, pt_t, trapped)
-    for p in range(m):
-        if trapped[p]:
-            trap_level[p] = -1
+    trapped = trapped0.copy()
+    trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
     fill_level = np.full(m, -1, np.int64)
     pore_kind = np.full(m, -1, np.int64)
     throat_level = np.full(nt, -1, np.int64)
@@ -506,16 +429,17 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
     hv = np.empty(1024, np.int64)
     nh = 0
     level = 0
-    for p in range(m):
-        if water[p] or trapped[p] or top[p]:
-            continue
-        hk, hv, nh = _push_pore(p, tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, uthroat, eid,
-                                wet, filled, connw, kc, kb, use_b, use_c, done_body, done_c,
-                                done_b, m, hk, hv, nh)
-    if use_d:
-        for t in range(nt):
-            hk, hv, nh = _push_throat(t, tp, t_open, filled, water, fill_level, level, tunit,
-                                      tface, eid, wet, kd, done_d, m, hk, hv, nh)
+    for t in range(nt):              # the start: every face with connected water behind it
+        for s in range(2):
+            if connw[tp[t, 1 - s]]:
+                hk, hv, nh = _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid,
+                                            wet, filled, connw, water, trapped, top, kc, kb,
+                                            use_b, use_c, done_body, done_c, done_b, m, hk,
+                                            hv, nh)
+        if use_d:
+            for mm in range(3):
+                hk, hv, nh = _push_corner(t, mm, tp, t_open, filled, water, fill_level, level,
+                                          tunit, tface, eid, wet, kd, done_d, m, hk, hv, nh)
     n_pushes = nh
     lev_k = np.empty(64, np.float64)
     lev_s = np.empty(64, np.float64)
@@ -568,12 +492,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     break
                 nh = _heap_pop(hk, hv, nh)
                 if -pend_k > kap:                      # above the level: next level
-                    if nst == stash_k.size:
-                        sk = np.empty(2 * nst, np.float64)
-                        sv = np.empty(2 * nst, np.int64)
-                        sk[:nst] = stash_k[:nst]
-                        sv[:nst] = stash_v[:nst]
-                        stash_k, stash_v = sk, sv
+                    stash_k = _room_f(stash_k, nst)
+                    stash_v = _room_i(stash_v, nst)
                     stash_k[nst] = pend_k
                     stash_v[nst] = pend_v
                     nst += 1
@@ -670,10 +590,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     y = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
                     if water[y] or trapped[y]:
                         continue
-                    if ns == seeds.size:
-                        sd = np.empty(2 * ns, np.int64)
-                        sd[:ns] = seeds[:ns]
-                        seeds = sd
+                    seeds = _room_i(seeds, ns)
                     seeds[ns] = y
                     ns += 1
             else:
@@ -682,10 +599,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     y = tp[t, side]
                     if water[y] or trapped[y]:
                         continue
-                    if ns == seeds.size:
-                        sd = np.empty(2 * ns, np.int64)
-                        sd[:ns] = seeds[:ns]
-                        seeds = sd
+                    seeds = _room_i(seeds, ns)
                     seeds[ns] = y
                     ns += 1
         if ns:
@@ -698,12 +612,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
             n_expanded += _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t,
                                        trapped, vis, grp, nxt, stamp, s_parent, s_head, s_tail,
                                        s_live, s_buf, trap_level, level)
-        if nlev == lev_k.size:
-            a1 = np.empty(2 * nlev, np.float64)
-            a2 = np.empty(2 * nlev, np.float64)
-            a1[:nlev] = lev_k[:nlev]
-            a2[:nlev] = lev_s[:nlev]
-            lev_k, lev_s = a1, a2
+        lev_k = _room_f(lev_k, nlev)
+        lev_s = _room_f(lev_s, nlev)
         lev_k[nlev] = kap
         lev_s[nlev] = s_vol
         nlev += 1

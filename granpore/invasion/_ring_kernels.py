@@ -305,10 +305,10 @@ def _angle3(vx, vy, vz, wx, wy, wz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _meniscus_part(k, p):
-    """angle(C - X_k, X_f - X_k) - omega_k of the MENISCUS_RING gap at kappa = k (the gap
-    without the ring's filling angle; no inversion)."""
-    rho = 2.0 / k
+def _meniscus_vectors(rho, p):
+    """(v, w, Z) of the MENISCUS_RING gap at meniscus radius rho: v = C - X_k (the meniscus
+    centre from the face's linear construction), w = X_f - X_k, Z the centre's height over
+    the face (NaN where the meniscus does not exist)."""
     X = p[12] + rho * p[13]
     Y = p[14] + rho * p[15]
     Z2 = p[16] + p[17] * rho + p[18] * rho * rho
@@ -317,13 +317,16 @@ def _meniscus_part(k, p):
     vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
     vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
     vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
-    wx = p[23] - p[20]
-    wy = p[24] - p[21]
-    wz = p[25] - p[22]
-    cx = vy * wz - vz * wy
-    cy = vz * wx - vx * wz
-    cz = vx * wy - vy * wx
-    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), vx * wx + vy * wy + vz * wz)
+    return vx, vy, vz, p[23] - p[20], p[24] - p[21], p[25] - p[22], Z
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _meniscus_part(k, p):
+    """angle(C - X_k, X_f - X_k) - omega_k of the MENISCUS_RING gap at kappa = k (the gap
+    without the ring's filling angle; no inversion)."""
+    rho = 2.0 / k
+    vx, vy, vz, wx, wy, wz, _ = _meniscus_vectors(rho, p)
+    ang = _angle3(vx, vy, vz, wx, wy, wz)
     om = _atan2_0(rho * p[28], p[26] + rho * p[27])
     return ang - om
 
@@ -392,17 +395,7 @@ def _gap_slope(mode, s, scale, p, Eb, utb, atb, first_b, Ec, utc, atc, first_c):
         sc1, sc2 = ring_beta_slopes(Ec[0], Ec[1], Ec[2], rc, Ec[3], Ec[4])
         return g, -((sb1 if first_b else sb2) + (sc1 if first_c else sc2)) * dk_ds
     rho = 2.0 / k
-    X = p[12] + rho * p[13]
-    Y = p[14] + rho * p[15]
-    Z2 = p[16] + p[17] * rho + p[18] * rho * rho
-    Z = math.sqrt(Z2) if Z2 >= 0 else NAN
-    sZ = p[19] * Z
-    vx = p[0] + X * p[3] + Y * p[6] + sZ * p[9] - p[20]
-    vy = p[1] + X * p[4] + Y * p[7] + sZ * p[10] - p[21]
-    vz = p[2] + X * p[5] + Y * p[8] + sZ * p[11] - p[22]
-    wx = p[23] - p[20]
-    wy = p[24] - p[21]
-    wz = p[25] - p[22]
+    vx, vy, vz, wx, wy, wz, Z = _meniscus_vectors(rho, p)
     cx = vy * wz - vz * wy
     cy = vz * wx - vx * wz
     cz = vx * wy - vy * wx

@@ -60,33 +60,35 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     `mech` the mechanisms on. See `granpore.invasion.cooperative` (ring water:
     `granpore.invasion.ring_water`)."""
     from ._coop_engine import cooperative_run
-    from .graph import topology
+    from .graph import labels, topology
 
     geometry.check(network, conv.advancing_angle_deg, mech)
-    m, nt = network.n_pores, network.n_throats
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
     t_open = throat_open(network)
-    bthr = np.full((nt, 2), -np.inf)
+    bthr = np.full((network.n_throats, 2), -np.inf)
     ot = np.flatnonzero(t_open)
     for s in (0, 1):
         bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
-    pt_ptr, pt_t = _csr(tp.ravel(), np.repeat(np.arange(nt), 2), m)
-    u = geometry.unit_pore.size
-    pu_ptr, pu_u = _csr(geometry.unit_pore, np.arange(u), m)
-    eid = geometry.edge_id
-    tu2, tf2 = _throat_sides(geometry, tp)
-    ec_ptr, ec, ed_ptr, ed = _edge_lists(geometry)
+    tab = _engine_tables(geometry, network)
     intl = network.pore_internal
     topo = topology(network)
-    out = cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, geometry.unit_pore,
-                          geometry.unit_throat, geometry.throat_unit, geometry.throat_face,
-                          tu2, tf2, eid, ec_ptr, ec, ed_ptr, ed, geometry.kc, geometry.kb,
-                          geometry.kd,
-                          "b" in mech, "c" in mech, "d" in mech,
-                          np.ascontiguousarray(water0, bool), np.ascontiguousarray(wet0, bool),
-                          network.pore_top, network.pore_bottom, network.pore_volume, intl)
+    water0 = np.ascontiguousarray(water0, bool)
+    # the start: water linked to the bottom reservoir, air cut off from the top one
+    _, connw0, air_linked = labels(topo, t_open[topo.throat], water0, network.pore_bottom,
+                                   network.pore_top)
+    out = cooperative_run(tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pu_ptr"],
+                          tab["pu_u"], geometry.unit_pore, geometry.unit_throat,
+                          geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
+                          geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ed_ptr"], tab["ed"],
+                          geometry.kc, geometry.kb, geometry.kd,
+                          "b" in mech, "c" in mech, "d" in mech, water0,
+                          np.ascontiguousarray(connw0, bool),
+                          np.ascontiguousarray(~water0 & ~air_linked),
+                          np.ascontiguousarray(wet0, bool), network.pore_top,
+                          network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
+    m = network.n_pores
     vint = float(network.pore_volume[intl].sum())
     run = np.minimum.accumulate(np.concatenate(
         [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
@@ -135,20 +137,29 @@ def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
     return tu2, tf2
 
 
-def _edge_lists(geometry: CooperativeGeometry):
-    """Per global edge, the candidates its ring completes, finite ones only (CSR): (c) as
-    u * 12 + f * 3 + corner (the edge is the ring edge (FACES[f][corner], f) of unit u), and
-    (d) as t * 3 + corner (the edge is one of the two face edges at that corner of throat t's
-    face). Cached on the geometry."""
+def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
+    """The kernel's fixed tables of one network and geometry, built once and cached on the
+    geometry: pore -> throats and pore -> units (CSR), each throat's unit and face on each
+    side, and per global edge the finite candidates its ring completes (CSR): (c) as
+    u * 12 + f * 3 + corner (the edge is the ring edge (FACES[f][corner], f) of unit u), (d)
+    as t * 3 + corner (the edge is one of the two face edges at that corner of throat t's
+    face)."""
     from ._coop_engine import EIDX, FACES
 
-    cached = getattr(geometry, "_edge_lists", None)
+    cached = getattr(geometry, "_engine_tables", None)
     if cached is not None:
         return cached
+    m, nt = network.n_pores, network.n_throats
+    tp = np.ascontiguousarray(network.throat_pores, np.int64)
+    out = {}
+    out["pt_ptr"], out["pt_t"] = _csr(tp.ravel(), np.repeat(np.arange(nt), 2), m)
+    out["pu_ptr"], out["pu_u"] = _csr(geometry.unit_pore, np.arange(geometry.unit_pore.size),
+                                      m)
+    out["tu2"], out["tf2"] = _throat_sides(geometry, tp)
     ne = geometry.edge_kappa_max.size
     u, f, mm = np.nonzero(np.isfinite(geometry.kc))
     le = EIDX[FACES[f, mm], f]
-    ec_ptr, ec = _csr(geometry.edge_id[u, le], u * 12 + f * 3 + mm, ne)
+    out["ec_ptr"], out["ec"] = _csr(geometry.edge_id[u, le], u * 12 + f * 3 + mm, ne)
     tu, tf = geometry.throat_unit, geometry.throat_face
     t = np.flatnonzero((tu >= 0) & (tf >= 0))
     keys, codes = [], []
@@ -160,7 +171,7 @@ def _edge_lists(geometry: CooperativeGeometry):
             o = FACES[tf[tt], (k + j) % 3]
             keys.append(geometry.edge_id[tu[tt], EIDX[c, o]])
             codes.append(tt * 3 + k)
-    ed_ptr, ed = _csr(np.concatenate(keys).astype(np.int64),
-                      np.concatenate(codes).astype(np.int64), ne)
-    geometry._edge_lists = (ec_ptr, ec, ed_ptr, ed)
-    return geometry._edge_lists
+    out["ed_ptr"], out["ed"] = _csr(np.concatenate(keys).astype(np.int64),
+                                    np.concatenate(codes).astype(np.int64), ne)
+    geometry._engine_tables = out
+    return out

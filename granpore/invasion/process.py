@@ -94,18 +94,20 @@ def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Conven
         return curve
     from .ring_water import with_ring_water
 
-    geometry = _ring_geometry(network, geometry, packing, conv.advancing_angle_deg, ())
+    geometry = _ring_geometry(network, geometry, packing, conv.advancing_angle_deg, (),
+                              "ring_water")
     return with_ring_water(curve, network, geometry)
 
 
-def _ring_geometry(network, geometry, packing, theta, mech):
-    """The given geometry, or one computed from `packing` (ValueError without either)."""
+def _ring_geometry(network, geometry, packing, theta, mech, what):
+    """The given geometry, or one computed from `packing` (ValueError naming `what`, the
+    option that needs it, without either)."""
     if geometry is not None:
         return geometry
     if packing is None:
-        raise ValueError("ring_water / cooperative: needs the sphere geometry: pass packing= "
-                         "(the packing the network was built from) or "
-                         "geometry=cooperative_geometry(network, packing)")
+        raise ValueError(f"{what} needs the sphere geometry: pass packing= (the packing the "
+                         "network was built from) or geometry=cooperative_geometry(network, "
+                         "packing), or cooperative='none'")
     from .cooperative import cooperative_geometry
 
     return cooperative_geometry(network, packing, mechanisms=mech, advancing_angle_deg=theta)
@@ -159,7 +161,6 @@ def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
 def _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech, geometry,
                      packing, ring_water=False) -> Curve:
     """Checked arguments, the geometry, the start state and its rings, then the engine."""
-    from .cooperative import cooperative_geometry
     from .cooperative_engine import cooperative_imbibition, drainage_curvature, residual_rings
 
     if not isinstance(network, PoreNetwork):
@@ -169,13 +170,7 @@ def _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech, ge
     if pc is not None or protocol not in (None, "event"):
         raise ValueError(f"{what} with protocol {protocol!r}: cooperative filling and ring "
                          "water run the exact event protocol only (pc=None)")
-    if geometry is None:
-        if packing is None:
-            raise ValueError(f"{what} needs the sphere geometry: pass packing= (the packing "
-                             "the network was built from) or geometry=cooperative_geometry("
-                             "network, packing), or cooperative='none'")
-        geometry = cooperative_geometry(network, packing, mechanisms=mech,
-                                        advancing_angle_deg=conv.advancing_angle_deg)
+    geometry = _ring_geometry(network, geometry, packing, conv.advancing_angle_deg, mech, what)
     water0, pc_start, src = _initial(network, "imbibition", initial)
     wet0 = residual_rings(geometry, initial, gamma)
     return cooperative_imbibition(network, geometry, mech, conv, gamma, water0, pc_start,

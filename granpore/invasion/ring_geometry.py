@@ -744,6 +744,15 @@ def _merger_corners(X, R, rings):
             yield f, m, a, b, cc, alpha, eb, ec, scale, k_lo, k_hi
 
 
+def _unit_input(X, R, theta, rings):
+    """(theta checked, X, R as float arrays, the units' ring families: `rings`, or computed
+    from X, R at theta): the common start of the ring criteria."""
+    th = _check_theta(theta)
+    X = np.asarray(X, float)
+    R = np.asarray(R, float)
+    return th, X, R, (UnitRings(X, R, th) if rings is None else rings)
+
+
 @_quiet
 def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np.ndarray:
     """(d) Ring merger: (M, 4, 3) kappa [1/m] at which the rings on the two edges of face f
@@ -762,10 +771,7 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     `ring_merger_curvature_reference` is the numpy original (the test oracle)."""
     from ._ring_kernels import MERGER, root_kernel
 
-    th = _check_theta(theta)
-    X = np.asarray(X, float)
-    R = np.asarray(R, float)
-    rings = UnitRings(X, R, th) if rings is None else rings
+    th, X, R, rings = _unit_input(X, R, theta, rings)
     E, UT, AT = rings.packed()
     t = np.linspace(0.0, 1.0, 16)
     out = np.full((len(X), 4, 3), np.nan)
@@ -785,10 +791,7 @@ def ring_merger_curvature_reference(X, R, theta=0.0,
     implementation (fixed-length array passes of bisection and Illinois steps, the rings
     inverted for the whole batch at every step; slow), kept as the oracle the compiled
     version is tested against. Same arguments and result."""
-    th = _check_theta(theta)
-    X = np.asarray(X, float)
-    R = np.asarray(R, float)
-    rings = UnitRings(X, R, th) if rings is None else rings
+    th, X, R, rings = _unit_input(X, R, theta, rings)
     out = np.full((len(X), 4, 3), np.nan)
     for f, m, a, b, cc, alpha, _eb, _ec, scale, k_lo, k_hi in _merger_corners(X, R, rings):
 
@@ -815,10 +818,7 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
     numpy original (the test oracle)."""
     from ._ring_kernels import MENISCUS_RING, root_kernel
 
-    th = _check_theta(theta)
-    X = np.asarray(X, float)
-    R = np.asarray(R, float)
-    rings = UnitRings(X, R, th) if rings is None else rings
+    th, X, R, rings = _unit_input(X, R, theta, rings)
     E, UT, AT = rings.packed()
     t = np.linspace(0.0, 1.0, 16)
     c, sn = np.cos(th), np.sin(th)
@@ -853,10 +853,7 @@ def meniscus_ring_curvature_reference(X, R, theta=0.0,
     """(c) Meniscus touches a ring, `meniscus_ring_curvature` in vectorised numpy: the
     original implementation (slow), kept as the oracle the compiled version is tested
     against. Same arguments and result."""
-    th = _check_theta(theta)
-    X = np.asarray(X, float)
-    R = np.asarray(R, float)
-    rings = UnitRings(X, R, th) if rings is None else rings
+    th, X, R, rings = _unit_input(X, R, theta, rings)
     out = np.full((len(X), 4, 3), np.nan)
     ka = haines_curvature(X, R, th)
     kf = _face_exists_kappa(X, R, th)

@@ -14,7 +14,7 @@ from granpore.cache import StageCache
 from granpore.network.testing import random_packing
 from granpore.packing.io import write_xyzr
 from granpore.pipeline import run_scene
-from granpore.scene import SceneError, cooperative_mechanisms, from_dict, load_scene
+from granpore.scene import SceneError, cooperative_mechanisms, from_dict, load_scene, merge_label
 
 
 def granpore(*args):
@@ -49,13 +49,13 @@ def test_scene_key_preset_and_hashes():
     assert on.stage_hash("network") == tiny.stage_hash("network")
     g = tiny.replace(**{"invasion.preset": "grains"})
     assert cooperative_mechanisms(g) == ("b", "c", "d")
-    assert g.network["merge"] == "overlap:1"           # the preset's merge
+    assert merge_label(g) == "overlap:1"               # the preset's merge
     kept = g.replace(**{"network.merge": "none"})
-    assert kept.network["merge"] == "none"             # a scene's own merge wins
+    assert merge_label(kept) == "none"                 # a scene's own merge wins
     assert cooperative_mechanisms(g.replace(**{"invasion.cooperative": "none"})) == ()
     raw = {"material": {"psd": {"kind": "monodisperse", "radius": 1e-4}},
            "invasion": {"preset": "grains"}, "network": {"merge": "throat:0.9"}}
-    assert from_dict(raw).network["merge"] == "throat:0.9"
+    assert merge_label(from_dict(raw)) == "throat:0.9"
 
 
 @pytest.mark.parametrize("bad,words", [
