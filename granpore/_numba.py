@@ -17,9 +17,10 @@ import tempfile
 from pathlib import Path
 
 import numba
+import numba.extending
 from numba import njit
 
-__all__ = ["cache_dir", "njit"]
+__all__ = ["borrowed", "cache_dir", "njit"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -57,3 +58,30 @@ def cache_dir() -> str:
 _chosen = _choose()
 if _chosen is not None:
     numba.config.CACHE_DIR = _chosen
+
+
+@numba.extending.intrinsic
+def _data_pointer(typingctx, arr):
+    """The data pointer of a C-contiguous array (typed by its dtype)."""
+    if not isinstance(arr, numba.types.Array):
+        return None
+    sig = numba.types.CPointer(arr.dtype)(arr)
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(arr)(context, builder, args[0]).data
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def borrowed(a):
+    """A view of the C-contiguous array `a` that carries no reference count.
+
+    numba increments and decrements an array's reference count (an atomic instruction)
+    wherever the array is bound to a new name, which inside a hot loop that calls helpers
+    with many arrays costs more than the work itself. A borrowed view has no owner to count:
+    the caller must keep `a` alive while the view is used (pass `a` in from the caller and
+    use the view only inside the callee)."""
+    if not a.flags.c_contiguous:
+        raise ValueError("borrowed: the array must be C-contiguous")
+    return numba.carray(_data_pointer(a), a.shape)

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._numba import njit
+from .._numba import borrowed, njit
 
 FACES = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], dtype=np.int64)
 EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
@@ -51,30 +51,9 @@ BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 
 
 @njit(cache=True, inline="always")
-def _room_i(a, n):
-    """a, or a copy of twice its size when it is full (n entries used)."""
-    if n < a.size:
-        return a
-    b = np.empty(2 * a.size + 16, a.dtype)
-    b[:n] = a[:n]
-    return b
-
-
-@njit(cache=True, inline="always")
-def _room_f(a, n):
-    """`_room_i` for a float array."""
-    if n < a.size:
-        return a
-    b = np.empty(2 * a.size + 16, np.float64)
-    b[:n] = a[:n]
-    return b
-
-
-@njit(cache=True, inline="always")
 def _heap_push(hk, hv, n, k, v):
-    """Push (key k, item v) on the binary min-heap (hk, hv); grows the arrays when full."""
-    hk = _room_f(hk, n)
-    hv = _room_i(hv, n)
+    """Push (key k, item v) on the binary min-heap (hk, hv), sized for every candidate
+    (each enters once); returns the new size."""
     i = n
     while i > 0:
         p = (i - 1) >> 1
@@ -85,7 +64,7 @@ def _heap_push(hk, hv, n, k, v):
         i = p
     hk[i] = k
     hv[i] = v
-    return hk, hv, n + 1
+    return n + 1
 
 
 @njit(cache=True, inline="always")
@@ -139,19 +118,19 @@ def _push_corner(t, mm, tp, t_open, filled, water, fill_level, level, tunit, tfa
     level's start, the throat open and not filled, a finite kd."""
     u, f = tunit[t], tface[t]
     if u < 0 or f < 0 or done_d[t, mm] or filled[t] or not t_open[t]:
-        return hk, hv, nh
+        return nh
     v = kd[u, f, mm]
     if not (v == v):
-        return hk, hv, nh
+        return nh
     if not (_air_at_start(tp[t, 0], water, fill_level, level)
             and _air_at_start(tp[t, 1], water, fill_level, level)):
-        return hk, hv, nh
+        return nh
     c = FACES[f, mm]
     if wet[eid[u, EIDX[c, FACES[f, (mm + 1) % 3]]]] \
             and wet[eid[u, EIDX[c, FACES[f, (mm + 2) % 3]]]]:
         done_d[t, mm] = True
-        hk, hv, nh = _heap_push(hk, hv, nh, -v, 3 * m + t)
-    return hk, hv, nh
+        nh = _heap_push(hk, hv, nh, -v, 3 * m + t)
+    return nh
 
 
 @njit(cache=True, inline="always")
@@ -166,7 +145,7 @@ def _valid(x, m, water, trapped, filled, tp, fill_level, level):
         and _air_at_start(tp[t, 1], water, fill_level, level)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, connw, water,
                    trapped, top, kc, kb, use_b, use_c, done_body, done_c, done_b, m, hk, hv,
                    nh):
@@ -175,19 +154,19 @@ def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, 
     candidates of the face."""
     p = tp[t, s]
     if water[p] or trapped[p] or top[p] or not t_open[t] or tp[t, 1 - s] == p:
-        return hk, hv, nh
+        return nh
     if not done_body[t, s]:
         done_body[t, s] = True
-        hk, hv, nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
+        nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
     u, f = tu2[t, s], tf2[t, s]
     if u < 0 or f < 0:
-        return hk, hv, nh
+        return nh
     if use_c:
         for mm in range(3):
             v = kc[u, f, mm]
             if v == v and not done_c[u, f, mm] and wet[eid[u, EIDX[FACES[f, mm], f]]]:
                 done_c[u, f, mm] = True
-                hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
+                nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
     if use_b:
         for j in range(3):
             e = EIDX[FACES[f, j], FACES[f, (j + 1) % 3]]
@@ -196,11 +175,11 @@ def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, 
             if v == v and not done_b[u, e] and _face_water(u, g, p, uthroat, tp, t_open,
                                                            filled, connw):
                 done_b[u, e] = True
-                hk, hv, nh = _heap_push(hk, hv, nh, -v, KIND_B * m + p)
-    return hk, hv, nh
+                nh = _heap_push(hk, hv, nh, -v, KIND_B * m + p)
+    return nh
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat, filled, connw, water, trapped,
                  top, kc, done_c, m, hk, hv, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
@@ -215,20 +194,20 @@ def _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat, filled, connw, w
             continue
         if _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
             done_c[u, f, mm] = True
-            hk, hv, nh = _heap_push(hk, hv, nh, -kc[u, f, mm], KIND_C * m + p)
-    return hk, hv, nh
+            nh = _heap_push(hk, hv, nh, -kc[u, f, mm], KIND_C * m + p)
+    return nh
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water, fill_level, level, tunit, tface,
                    eid, wet, kd, done_d, m, hk, hv, nh):
     """Edge g has just got a ring: push the ring-merger corners it may complete (listed in
     ed as t * 3 + corner, finite kd only)."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
-        hk, hv, nh = _push_corner(ed[k] // 3, ed[k] % 3, tp, t_open, filled, water,
+        nh = _push_corner(ed[k] // 3, ed[k] % 3, tp, t_open, filled, water,
                                   fill_level, level, tunit, tface, eid, wet, kd, done_d, m,
                                   hk, hv, nh)
-    return hk, hv, nh
+    return nh
 
 
 @njit(cache=True, inline="always")
@@ -262,7 +241,7 @@ def _merge(parent, head, tail, nxt, a, b):
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trapped, vis, grp,
                  nxt, stamp, parent, head, tail, live, buf, trap_level, level):
     """Mark the air pieces that the seeds' changes cut off from the top reservoir (see the
@@ -369,7 +348,7 @@ def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trappe
     return expanded
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
     reconnecting); appends every newly connected pore to out. Returns the new count."""
@@ -411,11 +390,6 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
     filled = np.zeros(nt, np.bool_)
     wet = wet0.copy()
     connw = connw0.copy()
-    for p in range(m):
-        if water[p]:
-            for k in range(pu_ptr[p], pu_ptr[p + 1]):
-                for e in range(6):
-                    wet[eid[pu_u[k], e]] = True
     trapped = trapped0.copy()
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
     fill_level = np.full(m, -1, np.int64)
@@ -425,46 +399,101 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
     done_c = np.zeros(kc.shape, np.bool_)
     done_b = np.zeros(kb.shape, np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
-    hk = np.empty(1024, np.float64)
-    hv = np.empty(1024, np.int64)
+    # fixed capacities (no buffer grows in the loop): every candidate enters the heap once
+    # and the stash holds popped entries only; a level's trap seeds are at most two per
+    # throat side; every level fills a pore or a throat
+    cap = 2 * nt + 1
+    if use_c:
+        cap += kc.size
+    if use_b:
+        cap += kb.size
+    if use_d:
+        cap += 3 * nt
+    ns_cap = 4 * nt + 2
+    hk = np.empty(cap, np.float64)
+    hv = np.empty(cap, np.int64)
+    stash_k = np.empty(cap, np.float64)
+    stash_v = np.empty(cap, np.int64)
+    lev_k = np.empty(m + nt + 1, np.float64)
+    lev_s = np.empty(m + nt + 1, np.float64)
+    per_pore = np.empty((6, m), np.int64)      # search marks, groups, queue links, visited,
+    per_pore[0] = 0                            # changed pores, newly connected pores
+    per_pore[2] = -1
+    per_seed = np.empty((5, ns_cap + 1), np.int64)  # seeds, parents, heads, tails, live
+    changed_t = np.empty(nt, np.int64)
+    touched = np.empty(wet0.size, np.int64)
+    nlev, n_pushes, n_expanded = _run(
+        tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit, tface, tu2,
+        tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c, use_d, top, vol, intl,
+        water, filled, wet, connw, trapped, trap_level, fill_level, pore_kind, throat_level,
+        done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
+        per_seed, changed_t, touched)
+    return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
+            fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
+
+
+@njit(cache=True)
+def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit, tface, tu2,
+         tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c, use_d, top, vol, intl,
+         water, filled, wet, connw, trapped, trap_level, fill_level, pore_kind, throat_level,
+         done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
+         per_seed, changed_t, touched):
+    """The event loop of `cooperative_run` on its arrays (state updated in place; returns
+    (number of levels, heap pushes, pores expanded by the trapping searches)). Every array
+    is used through a borrowed view (`granpore._numba.borrowed`): the helpers take many
+    arrays, and counting their references cost more than the events themselves."""
+    tp, t_open, bthr = borrowed(tp), borrowed(t_open), borrowed(bthr)
+    pt_ptr, pt_t, pu_ptr, pu_u = borrowed(pt_ptr), borrowed(pt_t), borrowed(pu_ptr), \
+        borrowed(pu_u)
+    unit_pore, uthroat, tunit, tface = borrowed(unit_pore), borrowed(uthroat), \
+        borrowed(tunit), borrowed(tface)
+    tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
+    ec_ptr, ec, ed_ptr, ed = borrowed(ec_ptr), borrowed(ec), borrowed(ed_ptr), borrowed(ed)
+    kc, kb, kd = borrowed(kc), borrowed(kb), borrowed(kd)
+    top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
+    water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
+        borrowed(connw)
+    trapped, trap_level, fill_level = borrowed(trapped), borrowed(trap_level), \
+        borrowed(fill_level)
+    pore_kind, throat_level = borrowed(pore_kind), borrowed(throat_level)
+    done_body, done_c, done_b, done_d = borrowed(done_body), borrowed(done_c), \
+        borrowed(done_b), borrowed(done_d)
+    hk, hv, stash_k, stash_v = borrowed(hk), borrowed(hv), borrowed(stash_k), \
+        borrowed(stash_v)
+    lev_k, lev_s = borrowed(lev_k), borrowed(lev_s)
+    per_pore, per_seed = borrowed(per_pore), borrowed(per_seed)
+    changed_t, touched = borrowed(changed_t), borrowed(touched)
+    vis, grp, nxt, s_buf, changed_p, newly = per_pore[0], per_pore[1], per_pore[2], \
+        per_pore[3], per_pore[4], per_pore[5]
+    seeds, s_parent, s_head, s_tail, s_live = per_seed[0], per_seed[1], per_seed[2], \
+        per_seed[3], per_seed[4]
+    m = water.size
+    nt = tp.shape[0]
+    for p in range(m):
+        if water[p]:
+            for k in range(pu_ptr[p], pu_ptr[p + 1]):
+                for e in range(6):
+                    wet[eid[pu_u[k], e]] = True
     nh = 0
     level = 0
     for t in range(nt):              # the start: every face with connected water behind it
         for s in range(2):
             if connw[tp[t, 1 - s]]:
-                hk, hv, nh = _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid,
-                                            wet, filled, connw, water, trapped, top, kc, kb,
-                                            use_b, use_c, done_body, done_c, done_b, m, hk,
-                                            hv, nh)
+                nh = _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet,
+                                    filled, connw, water, trapped, top, kc, kb, use_b, use_c,
+                                    done_body, done_c, done_b, m, hk, hv, nh)
         if use_d:
             for mm in range(3):
-                hk, hv, nh = _push_corner(t, mm, tp, t_open, filled, water, fill_level, level,
-                                          tunit, tface, eid, wet, kd, done_d, m, hk, hv, nh)
+                nh = _push_corner(t, mm, tp, t_open, filled, water, fill_level, level, tunit,
+                                  tface, eid, wet, kd, done_d, m, hk, hv, nh)
     n_pushes = nh
-    lev_k = np.empty(64, np.float64)
-    lev_s = np.empty(64, np.float64)
     nlev = 0
     s_vol = 0.0
     for p in range(m):
         if water[p] and intl[p]:
             s_vol += vol[p]
-    vis = np.zeros(m, np.int64)
-    grp = np.zeros(m, np.int64)
-    nxt = np.full(m, -1, np.int64)
-    s_buf = np.empty(m, np.int64)
-    s_parent = np.empty(64, np.int64)
-    s_head = np.empty(64, np.int64)
-    s_tail = np.empty(64, np.int64)
-    s_live = np.empty(64, np.int64)
     stamp = 0
     n_expanded = 0
-    changed_p = np.empty(m, np.int64)
-    changed_t = np.empty(nt, np.int64)
-    touched = np.empty(wet0.size, np.int64)
-    stash_k = np.empty(64, np.float64)
-    stash_v = np.empty(64, np.int64)
-    seeds = np.empty(16, np.int64)
-    newly = np.empty(m, np.int64)
     while nh > 0:
         k0 = hk[0]
         v0 = hv[0]
@@ -492,8 +521,6 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     break
                 nh = _heap_pop(hk, hv, nh)
                 if -pend_k > kap:                      # above the level: next level
-                    stash_k = _room_f(stash_k, nst)
-                    stash_v = _room_i(stash_v, nst)
                     stash_k[nst] = pend_k
                     stash_v[nst] = pend_v
                     nst += 1
@@ -551,7 +578,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
             nh0 = nh
             if nnew == -2:
                 for side in range(2):
-                    hk, hv, nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2, uthroat,
+                    nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2, uthroat,
                                                 eid, wet, filled, connw, water, trapped, top,
                                                 kc, kb, use_b, use_c, done_body, done_c,
                                                 done_b, m, hk, hv, nh)
@@ -561,23 +588,23 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
                         t = pt_t[k]
                         side = 1 if tp[t, 0] == y0 else 0
-                        hk, hv, nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2,
+                        nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2,
                                                     uthroat, eid, wet, filled, connw, water,
                                                     trapped, top, kc, kb, use_b, use_c,
                                                     done_body, done_c, done_b, m, hk, hv, nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c:
-                    hk, hv, nh = _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat,
+                    nh = _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat,
                                               filled, connw, water, trapped, top, kc, done_c,
                                               m, hk, hv, nh)
                 if use_d:
-                    hk, hv, nh = _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water,
+                    nh = _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water,
                                                 fill_level, level, tunit, tface, eid, wet, kd,
                                                 done_d, m, hk, hv, nh)
             n_pushes += nh - nh0
         for i in range(nst):
-            hk, hv, nh = _heap_push(hk, hv, nh, stash_k[i], stash_v[i])
+            nh = _heap_push(hk, hv, nh, stash_k[i], stash_v[i])
         # ---- trapping after the level
         ns = 0
         for i in range(ncp + nct):
@@ -590,7 +617,6 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     y = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
                     if water[y] or trapped[y]:
                         continue
-                    seeds = _room_i(seeds, ns)
                     seeds[ns] = y
                     ns += 1
             else:
@@ -599,24 +625,15 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
                     y = tp[t, side]
                     if water[y] or trapped[y]:
                         continue
-                    seeds = _room_i(seeds, ns)
                     seeds[ns] = y
                     ns += 1
         if ns:
             stamp += 1
-            if ns + 1 > s_parent.size:
-                s_parent = np.empty(2 * (ns + 1), np.int64)
-                s_head = np.empty(2 * (ns + 1), np.int64)
-                s_tail = np.empty(2 * (ns + 1), np.int64)
-                s_live = np.empty(2 * (ns + 1), np.int64)
             n_expanded += _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t,
                                        trapped, vis, grp, nxt, stamp, s_parent, s_head, s_tail,
                                        s_live, s_buf, trap_level, level)
-        lev_k = _room_f(lev_k, nlev)
-        lev_s = _room_f(lev_s, nlev)
         lev_k[nlev] = kap
         lev_s[nlev] = s_vol
         nlev += 1
         level += 1
-    return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
-            fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
+    return nlev, n_pushes, n_expanded
