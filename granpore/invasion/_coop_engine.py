@@ -96,7 +96,12 @@ def _heap_pop(hk, hv, n):
 def _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
     """Whether face f of unit u (in pore p) has water behind it: its throat is open and
     filled, or its other pore holds connected water."""
-    t = uthroat[u, f]
+    return _throat_water(uthroat[u, f], p, tp, t_open, filled, connw)
+
+
+@njit(cache=True, inline="always")
+def _throat_water(t, p, tp, t_open, filled, connw):
+    """`_face_water` of the face whose throat is t (-1: none)."""
     if t < 0 or not t_open[t]:
         return False
     if filled[t]:
@@ -180,33 +185,40 @@ def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, 
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat, filled, connw, water, trapped,
-                 top, kc, done_c, m, hk, hv, nh):
+def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_t, ec_k, tp, t_open, filled, connw, water, trapped,
+                 top, done_c, m, hk, hv, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
-    ec as u * 12 + f * 3 + corner, finite kc only) where face f already has water behind it."""
+    ec as u * 12 + f * 3 + corner, finite kc only, with the unit's pore, face f's throat and
+    kc) where face f already has water behind it."""
     for k in range(ec_ptr[g], ec_ptr[g + 1]):
+        p = ec_p[k]
+        if water[p] or trapped[p] or top[p]:
+            continue
         code = ec[k]
         u = code // 12
         f = (code // 3) % 4
         mm = code % 3
-        p = unit_pore[u]
-        if water[p] or trapped[p] or top[p] or done_c[u, f, mm]:
-            continue
-        if _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
+        if not done_c[u, f, mm] and _throat_water(ec_t[k], p, tp, t_open, filled, connw):
             done_c[u, f, mm] = True
-            nh = _heap_push(hk, hv, nh, -kc[u, f, mm], KIND_C * m + p)
+            nh = _heap_push(hk, hv, nh, -ec_k[k], KIND_C * m + p)
     return nh
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water, fill_level, level, tunit, tface,
-                   eid, wet, kd, done_d, m, hk, hv, nh):
+def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, level, wet,
+                   done_d, m, hk, hv, nh):
     """Edge g has just got a ring: push the ring-merger corners it may complete (listed in
-    ed as t * 3 + corner, finite kd only)."""
+    ed as t * 3 + corner, open throats and finite kd only, with the corner's other face edge
+    and kd): `_push_corner`'s test, its fixed parts done when the list was built."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
-        nh = _push_corner(ed[k] // 3, ed[k] % 3, tp, t_open, filled, water,
-                                  fill_level, level, tunit, tface, eid, wet, kd, done_d, m,
-                                  hk, hv, nh)
+        t = ed[k] // 3
+        mm = ed[k] % 3
+        if done_d[t, mm] or filled[t] or not wet[ed_o[k]]:
+            continue
+        if _air_at_start(tp[t, 0], water, fill_level, level) \
+                and _air_at_start(tp[t, 1], water, fill_level, level):
+            done_d[t, mm] = True
+            nh = _heap_push(hk, hv, nh, -ed_k[k], 3 * m + t)
     return nh
 
 
@@ -242,7 +254,7 @@ def _merge(parent, head, tail, nxt, a, b):
 
 
 @njit(cache=True, inline="always")
-def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trapped, vis, grp,
+def _trap_search(seeds, ns, water, top, pt_ptr, pt_y, air_cut, trapped, vis, grp,
                  nxt, stamp, parent, head, tail, live, buf, trap_level, level):
     """Mark the air pieces that the seeds' changes cut off from the top reservoir (see the
     module docstring). vis/grp/nxt/buf are per-pore scratch arrays, parent/head/tail/live
@@ -309,11 +321,8 @@ def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trappe
                 tail[r] = -1
             expanded += 1
             for k in range(pt_ptr[x], pt_ptr[x + 1]):
-                t = pt_t[k]
-                if not t_open[t] or filled[t]:
-                    continue
-                y = tp[t, 1] if tp[t, 0] == x else tp[t, 0]
-                if water[y]:
+                y = pt_y[k]
+                if water[y] or air_cut[k]:
                     continue
                 r = _find(parent, r)
                 if vis[y] == stamp:
@@ -349,7 +358,7 @@ def _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t, trappe
 
 
 @njit(cache=True, inline="always")
-def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
+def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
     reconnecting); appends every newly connected pore to out. Returns the new count."""
     connw[p] = True
@@ -361,10 +370,7 @@ def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
         x = out[i]
         i += 1
         for k in range(pt_ptr[x], pt_ptr[x + 1]):
-            t = pt_t[k]
-            if not t_open[t]:
-                continue
-            y = tp[t, 1] if tp[t, 0] == x else tp[t, 0]
+            y = pt_y[k]
             if water[y] and not connw[y]:
                 connw[y] = True
                 out[nout] = y
@@ -373,9 +379,10 @@ def _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, out, nout):
 
 
 @njit(cache=True)
-def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit,
-                    tface, tu2, tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c,
-                    use_d, water0, connw0, trapped0, wet0, top, vol, intl):
+def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
+                    unit_pore, uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t,
+                    ec_k, ed_ptr, ed, ed_o, ed_k, kc, kb, kd, use_b, use_c, use_d, water0,
+                    connw0, trapped0, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -422,33 +429,39 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uth
     per_seed = np.empty((5, ns_cap + 1), np.int64)  # seeds, parents, heads, tails, live
     changed_t = np.empty(nt, np.int64)
     touched = np.empty(wet0.size, np.int64)
+    air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
-        tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit, tface, tu2,
-        tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c, use_d, top, vol, intl,
-        water, filled, wet, connw, trapped, trap_level, fill_level, pore_kind, throat_level,
+        tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_pore, uthroat,
+        tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc,
+        kb, kd, use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
+        trap_level, fill_level, pore_kind, throat_level,
         done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
-        per_seed, changed_t, touched)
+        per_seed, changed_t, touched, air_cut)
     return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
             fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
 
 
 @njit(cache=True)
-def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit, tface, tu2,
-         tf2, eid, ec_ptr, ec, ed_ptr, ed, kc, kb, kd, use_b, use_c, use_d, top, vol, intl,
-         water, filled, wet, connw, trapped, trap_level, fill_level, pore_kind, throat_level,
+def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_pore, uthroat,
+         tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc,
+         kb, kd, use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
+         trap_level, fill_level, pore_kind, throat_level,
          done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
-         per_seed, changed_t, touched):
+         per_seed, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, heap pushes, pores expanded by the trapping searches)). Every array
     is used through a borrowed view (`granpore._numba.borrowed`): the helpers take many
     arrays, and counting their references cost more than the events themselves."""
     tp, t_open, bthr = borrowed(tp), borrowed(t_open), borrowed(bthr)
-    pt_ptr, pt_t, pu_ptr, pu_u = borrowed(pt_ptr), borrowed(pt_t), borrowed(pu_ptr), \
-        borrowed(pu_u)
+    pt_ptr, pt_t, pt_y, pt_s = borrowed(pt_ptr), borrowed(pt_t), borrowed(pt_y), \
+        borrowed(pt_s)
+    t_half, pu_ptr, pu_u = borrowed(t_half), borrowed(pu_ptr), borrowed(pu_u)
     unit_pore, uthroat, tunit, tface = borrowed(unit_pore), borrowed(uthroat), \
         borrowed(tunit), borrowed(tface)
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
-    ec_ptr, ec, ed_ptr, ed = borrowed(ec_ptr), borrowed(ec), borrowed(ed_ptr), borrowed(ed)
+    ec_ptr, ec, ec_p, ec_t, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), \
+        borrowed(ec_t), borrowed(ec_k)
+    ed_ptr, ed, ed_o, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_o), borrowed(ed_k)
     kc, kb, kd = borrowed(kc), borrowed(kb), borrowed(kd)
     top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
     water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
@@ -462,7 +475,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit
         borrowed(stash_v)
     lev_k, lev_s = borrowed(lev_k), borrowed(lev_s)
     per_pore, per_seed = borrowed(per_pore), borrowed(per_seed)
-    changed_t, touched = borrowed(changed_t), borrowed(touched)
+    changed_t, touched, air_cut = borrowed(changed_t), borrowed(touched), borrowed(air_cut)
     vis, grp, nxt, s_buf, changed_p, newly = per_pore[0], per_pore[1], per_pore[2], \
         per_pore[3], per_pore[4], per_pore[5]
     seeds, s_parent, s_head, s_tail, s_live = per_seed[0], per_seed[1], per_seed[2], \
@@ -542,12 +555,11 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit
                     s_vol += vol[p]
                 linked = False
                 for k in range(pt_ptr[p], pt_ptr[p + 1]):
-                    t = pt_t[k]
-                    y = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
-                    if t_open[t] and y != p and connw[y]:
+                    if connw[pt_y[k]]:
                         linked = True
+                        break
                 if linked:
-                    nnew = _connect_water(p, tp, t_open, water, connw, pt_ptr, pt_t, newly, 0)
+                    nnew = _connect_water(p, water, connw, pt_ptr, pt_y, newly, 0)
                 for k in range(pu_ptr[p], pu_ptr[p + 1]):
                     u = pu_u[k]
                     for e in range(6):
@@ -559,6 +571,9 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit
             else:
                 t = x - 3 * m
                 filled[t] = True
+                for j in range(2):                  # its half-edges no longer link air
+                    if t_half[t, j] >= 0:
+                        air_cut[t_half[t, j]] = True
                 throat_level[t] = level
                 changed_t[nct] = t
                 nct += 1
@@ -586,22 +601,21 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit
                 for i in range(nnew):
                     y0 = newly[i]
                     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
-                        t = pt_t[k]
-                        side = 1 if tp[t, 0] == y0 else 0
-                        nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2,
+                        y = pt_y[k]
+                        if water[y] or trapped[y] or top[y]:
+                            continue
+                        nh = _on_face_water(pt_t[k], pt_s[k], tp, t_open, bthr, tu2, tf2,
                                                     uthroat, eid, wet, filled, connw, water,
                                                     trapped, top, kc, kb, use_b, use_c,
                                                     done_body, done_c, done_b, m, hk, hv, nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c:
-                    nh = _on_edge_wet(g, ec_ptr, ec, unit_pore, tp, t_open, uthroat,
-                                              filled, connw, water, trapped, top, kc, done_c,
-                                              m, hk, hv, nh)
+                    nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_t, ec_k, tp, t_open, filled,
+                                      connw, water, trapped, top, done_c, m, hk, hv, nh)
                 if use_d:
-                    nh = _on_edge_wet_d(g, ed_ptr, ed, tp, t_open, filled, water,
-                                                fill_level, level, tunit, tface, eid, wet, kd,
-                                                done_d, m, hk, hv, nh)
+                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water,
+                                        fill_level, level, wet, done_d, m, hk, hv, nh)
             n_pushes += nh - nh0
         for i in range(nst):
             nh = _heap_push(hk, hv, nh, stash_k[i], stash_v[i])
@@ -612,10 +626,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit
                 p = changed_p[i]
                 for k in range(pt_ptr[p], pt_ptr[p + 1]):
                     t = pt_t[k]
-                    if not t_open[t] or (filled[t] and throat_level[t] != level):
-                        continue
-                    y = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
-                    if water[y] or trapped[y]:
+                    y = pt_y[k]
+                    if (filled[t] and throat_level[t] != level) or water[y] or trapped[y]:
                         continue
                     seeds[ns] = y
                     ns += 1
@@ -629,7 +641,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pu_ptr, pu_u, unit_pore, uthroat, tunit
                     ns += 1
         if ns:
             stamp += 1
-            n_expanded += _trap_search(seeds, ns, tp, t_open, filled, water, top, pt_ptr, pt_t,
+            n_expanded += _trap_search(seeds, ns, water, top, pt_ptr, pt_y, air_cut,
                                        trapped, vis, grp, nxt, stamp, s_parent, s_head, s_tail,
                                        s_live, s_buf, trap_level, level)
         lev_k[nlev] = kap

@@ -76,10 +76,12 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     # the start: water linked to the bottom reservoir, air cut off from the top one
     _, connw0, air_linked = labels(topo, t_open[topo.throat], water0, network.pore_bottom,
                                    network.pore_top)
-    out = cooperative_run(tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pu_ptr"],
+    out = cooperative_run(tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pt_y"],
+                          tab["pt_s"], tab["t_half"], tab["pu_ptr"],
                           tab["pu_u"], geometry.unit_pore, geometry.unit_throat,
                           geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
-                          geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ed_ptr"], tab["ed"],
+                          geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_t"],
+                          tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"],
                           geometry.kc, geometry.kb, geometry.kd,
                           "b" in mech, "c" in mech, "d" in mech, water0,
                           np.ascontiguousarray(connw0, bool),
@@ -139,11 +141,12 @@ def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
 
 def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     """The kernel's fixed tables of one network and geometry, built once and cached on the
-    geometry: pore -> throats and pore -> units (CSR), each throat's unit and face on each
-    side, and per global edge the finite candidates its ring completes (CSR): (c) as
-    u * 12 + f * 3 + corner (the edge is the ring edge (FACES[f][corner], f) of unit u), (d)
-    as t * 3 + corner (the edge is one of the two face edges at that corner of throat t's
-    face)."""
+    geometry: pore -> open throats (CSR, with the pore across, its side, and each throat's two
+    positions), pore -> units (CSR), each throat's unit and face on each side, and per global
+    edge the finite candidates its ring completes (CSR): (c) as u * 12 + f * 3 + corner (the
+    edge is the ring edge (FACES[f][corner], f) of unit u; with u's pore, face f's throat and
+    kc), (d) as t * 3 + corner of open throats (the edge is one of the two face edges at that
+    corner of throat t's face; with the other one and kd)."""
     from ._coop_engine import EIDX, FACES
 
     cached = getattr(geometry, "_engine_tables", None)
@@ -152,26 +155,48 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     m, nt = network.n_pores, network.n_throats
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
     out = {}
-    out["pt_ptr"], out["pt_t"] = _csr(tp.ravel(), np.repeat(np.arange(nt), 2), m)
+    # pore -> open throats to another pore (closed throats and self-loops never link a
+    # phase): the throat, the pore across it and that pore's side of the throat
+    ot = np.flatnonzero(throat_open(network) & (tp[:, 0] != tp[:, 1]))
+    out["pt_ptr"], order = _csr(tp[ot].ravel(), np.arange(2 * ot.size), m)
+    out["pt_t"] = np.ascontiguousarray(np.repeat(ot, 2)[order])
+    out["pt_y"] = np.ascontiguousarray(tp[ot][:, ::-1].ravel()[order])
+    out["pt_s"] = np.ascontiguousarray(np.tile([1, 0], ot.size)[order], np.int64)
+    t_half = np.full((nt, 2), -1, np.int64)          # each throat's two CSR positions
+    pos = np.empty(2 * ot.size, np.int64)
+    pos[order] = np.arange(2 * ot.size)
+    t_half[ot] = pos.reshape(-1, 2)
+    out["t_half"] = t_half
     out["pu_ptr"], out["pu_u"] = _csr(geometry.unit_pore, np.arange(geometry.unit_pore.size),
                                       m)
     out["tu2"], out["tf2"] = _throat_sides(geometry, tp)
     ne = geometry.edge_kappa_max.size
     u, f, mm = np.nonzero(np.isfinite(geometry.kc))
     le = EIDX[FACES[f, mm], f]
-    out["ec_ptr"], out["ec"] = _csr(geometry.edge_id[u, le], u * 12 + f * 3 + mm, ne)
+    out["ec_ptr"], order = _csr(geometry.edge_id[u, le], np.arange(u.size), ne)
+    u, f, mm = u[order], f[order], mm[order]
+    out["ec"] = np.ascontiguousarray(u * 12 + f * 3 + mm, np.int64)
+    out["ec_p"] = np.ascontiguousarray(geometry.unit_pore[u], np.int64)     # its pore
+    out["ec_t"] = np.ascontiguousarray(geometry.unit_throat[u, f], np.int64)  # face throat
+    out["ec_k"] = np.ascontiguousarray(geometry.kc[u, f, mm], np.float64)
     tu, tf = geometry.throat_unit, geometry.throat_face
-    t = np.flatnonzero((tu >= 0) & (tf >= 0))
-    keys, codes = [], []
+    t = np.flatnonzero((tu >= 0) & (tf >= 0) & throat_open(network))
+    keys, codes, other, kval = [], [], [], []
     for k in range(3):
         fin = np.isfinite(geometry.kd[tu[t], tf[t], k])
         tt = t[fin]
         c = FACES[tf[tt], k]
-        for j in (1, 2):
-            o = FACES[tf[tt], (k + j) % 3]
-            keys.append(geometry.edge_id[tu[tt], EIDX[c, o]])
+        e1 = geometry.edge_id[tu[tt], EIDX[c, FACES[tf[tt], (k + 1) % 3]]]
+        e2 = geometry.edge_id[tu[tt], EIDX[c, FACES[tf[tt], (k + 2) % 3]]]
+        for e, o in ((e1, e2), (e2, e1)):
+            keys.append(e)
+            other.append(o)
             codes.append(tt * 3 + k)
-    out["ed_ptr"], out["ed"] = _csr(np.concatenate(keys).astype(np.int64),
-                                    np.concatenate(codes).astype(np.int64), ne)
+            kval.append(geometry.kd[tu[tt], tf[tt], k])
+    out["ed_ptr"], order = _csr(np.concatenate(keys).astype(np.int64),
+                                np.arange(sum(k.size for k in keys)), ne)
+    out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], np.int64)
+    out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], np.int64)
+    out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
     geometry._engine_tables = out
     return out
