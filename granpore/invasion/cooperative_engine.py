@@ -76,18 +76,14 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     # the start: water linked to the bottom reservoir, air cut off from the top one
     _, connw0, air_linked = labels(topo, t_open[topo.throat], water0, network.pore_bottom,
                                    network.pore_top)
-    out = cooperative_run(tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pt_y"],
-                          tab["pt_s"], tab["t_half"], tab["pu_ptr"],
-                          tab["pu_u"], geometry.unit_pore, geometry.unit_throat,
-                          geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
-                          geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_t"],
-                          tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"],
-                          geometry.kc, geometry.kb, geometry.kd,
-                          "b" in mech, "c" in mech, "d" in mech, water0,
-                          np.ascontiguousarray(connw0, bool),
-                          np.ascontiguousarray(~water0 & ~air_linked),
-                          np.ascontiguousarray(wet0, bool), network.pore_top,
-                          network.pore_volume, intl)
+    out = _call(cooperative_run, tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pt_y"],
+                tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"], geometry.unit_pore,
+                geometry.unit_throat, geometry.throat_unit, geometry.throat_face, tab["tu2"],
+                tab["tf2"], geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"],
+                tab["ec_t"], tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"],
+                geometry.kc, geometry.kb, geometry.kd, "b" in mech, "c" in mech, "d" in mech,
+                water0, connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
+                network.pore_top, network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
     m = network.n_pores
@@ -124,6 +120,12 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     return with_ring_water(curve, network, geometry, edge_level=lev,
                            kappa_initial=kappa_initial, initial_wet=lev < 0,
                            trap_point=trap_level)
+
+
+def _call(kernel, *args):
+    """kernel(*args) with every array argument C-contiguous (the kernel works on borrowed
+    views, `granpore._numba.borrowed`, which need it); no copy where it already is."""
+    return kernel(*(np.ascontiguousarray(a) if isinstance(a, np.ndarray) else a for a in args))
 
 
 def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
