@@ -28,6 +28,13 @@ stops when at most one unresolved piece is left (every piece holds a seed, so th
 holds the top reservoir), or, once some search reached the top, when every other piece is
 resolved. Cost: the trapped pieces plus a few local steps per event, so the run is
 O(N log N) in practice (the heap).
+
+Implementation. `cooperative_run` allocates every buffer at its final size (the heap holds
+each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of
+them (`granpore._numba.borrowed`): the helpers below take many arrays, and numba's atomic
+reference counting of those arguments took a third of the run before. The per-edge (c) and
+(d) lists carry what their tests read (pore, face throat, partner edge, threshold), and the
+trapping search walks an open-throat adjacency with the pore across each throat.
 """
 
 from __future__ import annotations
