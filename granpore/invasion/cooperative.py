@@ -59,6 +59,9 @@ films on dry grains and no condensation.
   the film-connected equilibrium the experiments approach.
 * Walls. Rings between a sphere and a flat wall are the R2 -> inf limit of the same
   construction; not built: units with a wall vertex take no ring and no cooperative event.
+  Those units are reservoirs or boundary units (in no saturation) and an interior unit has
+  no wall edge, so this acts only through how boundary units fill; a throat between an
+  interior and a wall unit takes its ring merger (d) from the interior side.
 
 2. Ring water in the saturation
 -------------------------------
@@ -378,7 +381,10 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
     tf = rg.match_throat_faces(spheres, tunits, network.throat_spheres)
     eid, n_edges = unit_edge_ids(spheres, shift)
     u = spheres.shape[0]
-    side = np.where(tf[:, 0] >= 0, 0, 1)
+    # the side whose unit holds the throat's face, an interior unit (no wall vertex) first:
+    # the face's ring merger (d) needs its three spheres only
+    good = (tf >= 0) & np.all(np.asarray(spheres) >= 0, axis=1)[tunits]
+    side = np.where(good[:, 0], 0, np.where(good[:, 1], 1, np.where(tf[:, 0] >= 0, 0, 1)))
     rows = np.arange(tf.shape[0])
     throat_unit = np.where(tf[rows, side] >= 0, tunits[rows, side], -1)
     throat_face = tf[rows, side]

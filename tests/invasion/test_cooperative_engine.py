@@ -184,3 +184,28 @@ def test_api_checks_and_chaining(small):
     assert cs["primary_imbibition"].stats["cooperative"] == "b,c,d"
     assert 0 <= cs["main_drainage"].saturation[-1] <= 1
     assert cs["primary_imbibition"].state_at(cs["primary_imbibition"].pc[-1]) is not None
+
+
+def test_wall_throats_take_their_ring_merger_from_the_interior_side():
+    """A throat between an interior unit and a wall unit (a wall as fourth vertex, no ring
+    geometry of its own) takes the face's ring merger (d), which needs its three spheres only,
+    from the interior unit, on whichever side of throat_pores that unit is: swapping every
+    throat's two sides changes no threshold."""
+    import dataclasses
+
+    pk = random_packing(150, porosity=0.40, mean_radius=1e-4, seed=5,
+                        periodic=(False, False, False))
+    net = build_network(pk, pore_radius=True)
+    flipped = dataclasses.replace(net, throat_pores=np.ascontiguousarray(net.throat_pores[:, ::-1]))
+    wall = np.any(net.pore_spheres < 0, axis=1)
+    tp = net.throat_pores
+    mixed = wall[tp[:, 0]] ^ wall[tp[:, 1]]
+    assert mixed.sum() > 20
+    kd = []
+    for nw in (net, flipped):
+        g = cooperative_geometry(nw, pk, mechanisms="d")
+        u, f = g.throat_unit[mixed], g.throat_face[mixed]
+        assert np.all(u >= 0) and not wall[u].any()              # the interior side
+        kd.append(g.kd[u, f])
+    assert np.isfinite(kd[0]).any()
+    np.testing.assert_array_equal(kd[0], kd[1])
