@@ -334,6 +334,28 @@ def _units(network: PoreNetwork) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
             np.arange(network.n_pores, dtype=np.int64), network.throat_pores)
 
 
+def _ring_mergers(X, R, th, rings, spheres, tunits, tf, side, good) -> np.ndarray:
+    """(d) on the throat faces only, each computed once: on the throat's chosen side (`side`),
+    then copied to the same face of the interior unit on the other side, corner by corner
+    (matched by sphere id). The merger of a face depends on its three spheres alone."""
+    from .ring_geometry import FACES, ring_merger_curvature
+
+    rows = np.flatnonzero(tf[np.arange(tf.shape[0]), side] >= 0)
+    u0, f0 = tunits[rows, side[rows]], tf[rows, side[rows]]
+    need = np.zeros((X.shape[0], 4), bool)
+    need[u0, f0] = True
+    kd = ring_merger_curvature(X, R, th, rings, faces=need)
+    other = good[rows, 1 - side[rows]]
+    rows, u0, f0 = rows[other], u0[other], f0[other]
+    u1, f1 = tunits[rows, 1 - side[rows]], tf[rows, 1 - side[rows]]
+    fv = np.asarray(FACES)
+    s0 = np.asarray(spheres)[u0[:, None], fv[f0]]          # (n, 3) sphere ids at the corners
+    s1 = np.asarray(spheres)[u1[:, None], fv[f1]]
+    m0 = np.argmax(s1[:, :, None] == s0[:, None, :], axis=2)   # corner of side 0 per corner
+    kd[u1[:, None], f1[:, None], np.arange(3)] = kd[u0[:, None], f0[:, None], m0]
+    return kd
+
+
 def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: float = 0.0,
                          mechanisms="all",
                          unit_geometry: CooperativeGeometry | None = None
@@ -406,7 +428,7 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
                                    ug.kb, ug.kc, ug.kd, {**timings, "reused": True},
                                    ug.unit_x, ug.unit_r, ug.rings)
     t = time.perf_counter()
-    rings = rg.UnitRings(X, R, th) if {"c", "d"} & set(mech) else None
+    rings = rg.UnitRings(X, R, th, edge_id=eid) if {"c", "d"} & set(mech) else None
     kmax = np.full(n_edges, np.inf)
     if rings is not None:
         km = np.where(np.isnan(rings.kappa_max), -np.inf, rings.kappa_max)
@@ -418,7 +440,8 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
     for name, fun, empty in (("b", lambda: rg.meniscus_meniscus_curvature(X, R, th),
                               np.full((u, 6), np.nan)),
                              ("c", lambda: rg.meniscus_ring_curvature(X, R, th, rings), nan3),
-                             ("d", lambda: rg.ring_merger_curvature(X, R, th, rings), nan3)):
+                             ("d", lambda: _ring_mergers(X, R, th, rings, spheres, tunits, tf,
+                                                         side, good), nan3)):
         t = time.perf_counter()
         parts[name] = np.ascontiguousarray(fun() if name in mech else empty, np.float64)
         timings[f"{name}_s"] = time.perf_counter() - t

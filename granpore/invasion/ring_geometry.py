@@ -326,6 +326,19 @@ class _EdgeRings:
                     shape + (self.TABLE,))
 
     @classmethod
+    def gathered(cls, rep: _EdgeRings, idx, R1, R2, d, theta) -> _EdgeRings:
+        """The families of edges (R1, R2, d) equal to those of `rep` at rows `idx`: the same
+        sphere pairs (one ring each, whichever sphere is first: the family is symmetric),
+        computed once. R1, R2, d are the edges' own."""
+        out = object.__new__(cls)
+        out.R1, out.R2, out.d, out.theta = np.broadcast_arrays(
+            *(np.asarray(v, dtype=np.float64) for v in (R1, R2, d, _check_theta(theta))))
+        for name in ("log_lo", "log_hi", "kappa_max", "kappa_inf", "gapped", "r1_start",
+                     "u_table", "a_table"):
+            setattr(out, name, getattr(rep, name)[idx])
+        return out
+
+    @classmethod
     def _scan(cls, R1, R2, d, th):
         """(log_lo, log_hi, kappa_max, kappa_inf, gapped) per edge: compiled
         (`_ring_kernels.edge_scan_kernel`); `_scan_reference` is the numpy original."""
@@ -652,16 +665,36 @@ class UnitRings:
     kappa_inf (M, 6) (beta + theta -> 90 degrees), and `beta(e, vertex, kappa)`."""
 
     @_quiet
-    def __init__(self, X, R, theta=0.0, reference=False):
+    def __init__(self, X, R, theta=0.0, reference=False, edge_id=None):
         X = np.asarray(X, float)
         R = np.asarray(R, float)
         self.edges = []
-        for a, b in EDGES:
-            d = _norm(X[:, b] - X[:, a])
-            self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta, reference=reference))
+        if edge_id is not None:     # (M, 6) global edge ids: one family per sphere pair
+            self._shared(X, R, theta, np.asarray(edge_id, np.int64))
+        else:
+            for a, b in EDGES:
+                d = _norm(X[:, b] - X[:, a])
+                self.edges.append(_EdgeRings(R[:, a], R[:, b], d, theta,
+                                             reference=reference))
         self.kappa_max = np.stack([e.kappa_max for e in self.edges], 1)
         self.kappa_inf = np.stack([e.kappa_inf for e in self.edges], 1)
         self._packed = None
+
+    def _shared(self, X, R, theta, edge_id):
+        """The edges' families computed once per global edge id (at its first unit edge) and
+        gathered to every unit edge; rows with a NaN sphere get their own (NaN) family."""
+        cols = [(R[:, a], R[:, b], _norm(X[:, b] - X[:, a])) for a, b in EDGES]
+        R1, R2, d = (np.stack([c[i] for c in cols], 1) for i in range(3))
+        key = np.where(np.isfinite(d), edge_id, -1)
+        keys, first, inv = np.unique(key.ravel(), return_index=True, return_inverse=True)
+        if keys.size and keys[0] < 0:      # NaN rows: no ring, kept apart from every edge
+            bad = key.ravel() < 0
+            first[0] = np.flatnonzero(bad)[0]
+        rep = _EdgeRings(R1.ravel()[first], R2.ravel()[first], d.ravel()[first], theta)
+        inv = inv.reshape(key.shape)
+        for e in range(len(EDGES)):
+            self.edges.append(_EdgeRings.gathered(rep, inv[:, e], R1[:, e], R2[:, e], d[:, e],
+                                                  theta))
 
     def packed(self):
         """The edge data for the compiled kernels (`granpore.invasion._ring_kernels`):
@@ -754,10 +787,12 @@ def _unit_input(X, R, theta, rings):
 
 
 @_quiet
-def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np.ndarray:
+def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None,
+                          faces=None) -> np.ndarray:
     """(d) Ring merger: (M, 4, 3) kappa [1/m] at which the rings on the two edges of face f
     (FACES[f]) at its corner a = FACES[f][m] touch on sphere a:
-    beta_a^(ab)(kappa) + beta_a^(ac)(kappa) = angle(b, a, c).
+    beta_a^(ab)(kappa) + beta_a^(ac)(kappa) = angle(b, a, c). `faces` (M, 4) bool, optional:
+    compute only those faces (NaN elsewhere; a face shared by two units needs one of them).
 
     A 1-D root in kappa (the filling angles grow as kappa falls), searched between the
     rings' existence (the gap limit of either edge) and the ring limit beta + theta = 90
@@ -775,12 +810,13 @@ def ring_merger_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> np
     E, UT, AT = rings.packed()
     t = np.linspace(0.0, 1.0, 16)
     out = np.full((len(X), 4, 3), np.nan)
+    use = np.ones((len(X), 4), bool) if faces is None else np.asarray(faces, bool)
     for f, m, a, _b, _cc, alpha, eb, ec, scale, k_lo, k_hi in _merger_corners(X, R, rings):
         out[:, f, m] = root_kernel(
             MERGER, np.ascontiguousarray(alpha[:, None]), E, UT, AT, eb, ec,
             EDGES[eb][0] == a, EDGES[ec][0] == a, np.ascontiguousarray(scale),
             np.ascontiguousarray(k_lo), np.ascontiguousarray(k_hi), t,
-            np.ones(len(X), bool), True)
+            np.ascontiguousarray(use[:, f]), True)
     return out
 
 

@@ -209,3 +209,47 @@ def test_wall_throats_take_their_ring_merger_from_the_interior_side():
         kd.append(g.kd[u, f])
     assert np.isfinite(kd[0]).any()
     np.testing.assert_array_equal(kd[0], kd[1])
+
+
+def _periodic_geometry(n=120, seed=7):
+    pk = random_packing(n, porosity=0.40, mean_radius=1e-4, seed=seed)
+    net = build_network(pk, pore_radius=True)
+    return pk, net, cooperative_geometry(net, pk, advancing_angle_deg=20.0)
+
+
+def test_one_ring_family_per_sphere_pair():
+    """Every unit around an edge sees the same ring (one family per sphere pair and periodic
+    image): the same gap limit exactly, equal to the per-unit computation to rounding of the
+    gap d - R1 - R2 (ill-conditioned at near contacts)."""
+    from granpore.invasion import ring_geometry as rg
+
+    pk, net, g = _periodic_geometry()
+    km = g.rings.kappa_max
+    ids = g.edge_id
+    fin = np.isfinite(km)
+    lo = np.full(g.edge_kappa_max.size, np.inf)
+    hi = np.full(g.edge_kappa_max.size, -np.inf)
+    np.minimum.at(lo, ids[fin], km[fin])
+    np.maximum.at(hi, ids[fin], km[fin])
+    seen = np.isfinite(lo)
+    assert seen.sum() > 50 and np.array_equal(lo[seen], hi[seen])
+    own = rg.UnitRings(g.unit_x, g.unit_r, np.radians(20.0)).kappa_max
+    assert np.array_equal(np.isfinite(own), fin)
+    np.testing.assert_allclose(km[fin], own[fin], rtol=1e-8)
+
+
+def test_ring_merger_once_per_throat_face():
+    """(d) is computed once per throat face and copied to the unit on the other side: both
+    sides equal the full per-unit computation (to the root's tolerance), corner by corner."""
+    from granpore.invasion import ring_geometry as rg
+
+    pk, net, g = _periodic_geometry()
+    full = rg.ring_merger_curvature(g.unit_x, g.unit_r, np.radians(20.0), g.rings)
+    tf = rg.throat_faces(net)
+    both = np.all(tf >= 0, axis=1)
+    assert both.sum() > 100
+    for s in (0, 1):
+        u, f = net.throat_pores[both, s], tf[both, s]
+        a, b = g.kd[u, f], full[u, f]
+        assert np.array_equal(np.isfinite(a), np.isfinite(b))
+        np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-9)
