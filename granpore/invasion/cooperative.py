@@ -47,8 +47,9 @@ films on dry grains and no condensation.
   whose gap limit was never exceeded during the drainage (a ring on a gapped edge ruptures
   when kappa rises above kappa_max and does not re-form from films; it re-forms only when a
   water body reaches the edge again, as in primary imbibition; the gap limit is taken at
-  the run's advancing angle, the drainage's largest Pc from the initial Curve or a State's
-  pc; with neither, only the contacts keep rings). These residual rings are
+  the drainage's receding angle (the initial Curve's, else the convention's), where the
+  rings formed, the drainage's largest Pc from the initial Curve or a State's pc; with
+  neither, only the contacts keep rings). These residual rings are
   held at the current kappa through the wetting films (the capillary-equilibrium limit of
   ring-based pore-scale models: over the equilibration times of measured curves, hours to
   days, film flow equalises the rings' pressure), so they grow as Pc falls and
@@ -257,13 +258,33 @@ class CooperativeGeometry:
     unit_r: np.ndarray | None = None      # (U, 4) sphere radii [m]
     rings: object = None                  # ring_geometry.UnitRings (ring water), lazily
 
-    def unit_rings(self):
-        """The ring families of every unit edge (`ring_geometry.UnitRings`), computed once."""
-        if self.rings is None:
-            from .ring_geometry import UnitRings
+    def unit_rings(self, theta_deg: float | None = None):
+        """The ring families of every unit edge (`ring_geometry.UnitRings`, one per sphere
+        pair) at the geometry's contact angle, or at `theta_deg` [degrees] (the receding
+        angle of a drainage); each computed once."""
+        from .ring_geometry import UnitRings
 
-            self.rings = UnitRings(self.unit_x, self.unit_r, float(np.radians(self.theta_deg)))
-        return self.rings
+        if theta_deg is None or theta_deg == self.theta_deg:
+            if self.rings is None:
+                self.rings = UnitRings(self.unit_x, self.unit_r,
+                                       float(np.radians(self.theta_deg)), edge_id=self.edge_id)
+            return self.rings
+        other = self.__dict__.setdefault("_rings_at", {})
+        if theta_deg not in other:
+            other[theta_deg] = UnitRings(self.unit_x, self.unit_r, float(np.radians(theta_deg)),
+                                         edge_id=self.edge_id)
+        return other[theta_deg]
+
+    def edge_kappa_max_at(self, theta_deg: float) -> np.ndarray:
+        """(E,) gap limit kappa_max [1/m] of every edge's ring at contact angle `theta_deg`
+        (`edge_kappa_max` at the geometry's own angle)."""
+        if theta_deg == self.theta_deg:
+            return self.edge_kappa_max
+        km = self.unit_rings(theta_deg).kappa_max
+        out = np.full(self.edge_kappa_max.size, -np.inf)
+        np.maximum.at(out, self.edge_id.ravel(),
+                      np.where(np.isnan(km), -np.inf, km).ravel())
+        return out
 
     def check(self, network: PoreNetwork, theta_deg: float, mech) -> None:
         """NetworkError/ValueError if this geometry was not computed for `network`, the

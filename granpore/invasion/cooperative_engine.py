@@ -35,13 +35,25 @@ def drainage_curvature(initial, gamma: float) -> float | None:
     return None
 
 
-def residual_rings(geometry: CooperativeGeometry, initial, gamma: float) -> np.ndarray:
+def drainage_angle(initial, conv: Convention) -> float:
+    """The receding angle [degrees] of the drainage before an imbibition: the initial drainage
+    Curve's, else the convention's."""
+    if isinstance(initial, Curve) and initial.direction == "drainage":
+        return float(initial.convention_spec.get("receding_angle_deg",
+                                                 conv.receding_angle_deg))
+    return float(conv.receding_angle_deg)
+
+
+def residual_rings(geometry: CooperativeGeometry, initial, gamma: float,
+                   receding_angle_deg: float | None = None) -> np.ndarray:
     """(E,) edges holding a ring at the start of a main / scanning imbibition: every edge
-    whose gap limit kappa_max was never exceeded by the drainage before it (touching and
-    overlapping contacts always). The drainage's largest Pc is the initial Curve's largest
-    point (or a State's pc); without one (a plain state) only contacts keep a ring. Primary
-    imbibition (initial None): no ring."""
-    km = geometry.edge_kappa_max
+    whose gap limit kappa_max, at the drainage's receding angle (the geometry's angle if
+    None), was never exceeded by the drainage before it (touching and overlapping contacts
+    always). The drainage's largest Pc is the initial Curve's largest point (or a State's
+    pc); without one (a plain state) only contacts keep a ring. Primary imbibition (initial
+    None): no ring."""
+    km = geometry.edge_kappa_max if receding_angle_deg is None else \
+        geometry.edge_kappa_max_at(receding_angle_deg)
     if initial is None:
         return np.zeros(km.size, bool)
     kap = drainage_curvature(initial, gamma)
@@ -54,7 +66,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                            conv: Convention, gamma: float, water0: np.ndarray,
                            pc_start: float | None, wet0: np.ndarray, name: str,
                            ring_water: bool = False,
-                           kappa_initial: float | None = None) -> Curve:
+                           kappa_initial: float | None = None,
+                           receding_angle_deg: float | None = None) -> Curve:
     """One cooperative imbibition (exact event curve) from phases `water0` with rings on the
     edges `wet0` (at curvature `kappa_initial` [1/m], for the ring water of the start);
     `mech` the mechanisms on. See `granpore.invasion.cooperative` (ring water:
@@ -119,6 +132,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     lev = imbibition_edge_levels(geometry, water0, curve.pore_event, wet0, throat_level)
     return with_ring_water(curve, network, geometry, edge_level=lev,
                            kappa_initial=kappa_initial, initial_wet=lev < 0,
+                           initial_angle_deg=receding_angle_deg,
                            trap_point=trap_level)
 
 

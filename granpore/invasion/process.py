@@ -96,7 +96,7 @@ def drainage(network: PoreNetwork, *, gamma: float = 0.072, preset: str | Conven
 
     geometry = _ring_geometry(network, geometry, packing, conv.advancing_angle_deg, (),
                               "ring_water")
-    return with_ring_water(curve, network, geometry)
+    return with_ring_water(curve, network, geometry, angle_deg=conv.receding_angle_deg)
 
 
 def _ring_geometry(network, geometry, packing, theta, mech, what):
@@ -161,7 +161,12 @@ def imbibition(network: PoreNetwork, *, gamma: float = 0.072,
 def _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech, geometry,
                      packing, ring_water=False) -> Curve:
     """Checked arguments, the geometry, the start state and its rings, then the engine."""
-    from .cooperative_engine import cooperative_imbibition, drainage_curvature, residual_rings
+    from .cooperative_engine import (
+        cooperative_imbibition,
+        drainage_angle,
+        drainage_curvature,
+        residual_rings,
+    )
 
     if not isinstance(network, PoreNetwork):
         raise ValueError(f"network: {type(network).__name__}, allowed a PoreNetwork")
@@ -172,10 +177,11 @@ def _run_cooperative(network, gamma, conv, initial, pc, name, protocol, mech, ge
                          "water run the exact event protocol only (pc=None)")
     geometry = _ring_geometry(network, geometry, packing, conv.advancing_angle_deg, mech, what)
     water0, pc_start, src = _initial(network, "imbibition", initial)
-    wet0 = residual_rings(geometry, initial, gamma)
+    theta_r = drainage_angle(initial, conv)         # the rings of the start formed at it
+    wet0 = residual_rings(geometry, initial, gamma, theta_r)
     return cooperative_imbibition(network, geometry, mech, conv, gamma, water0, pc_start,
                                   wet0, name or _name("imbibition", initial, src),
-                                  ring_water, drainage_curvature(initial, gamma))
+                                  ring_water, drainage_curvature(initial, gamma), theta_r)
 
 
 def _with_angles(preset, receding, advancing) -> Convention:

@@ -15,6 +15,13 @@ already counts its whole void. Which rings exist:
 * drainage: every edge of a drained unit (the unit was water, so its contacts keep their
   wedge water; a gapped ring ruptures where kappa passes its limit, V = 0 beyond).
 
+Contact angles: a drainage's rings are taken at its receding angle, an imbibition's at its
+advancing angle. The rings of a main imbibition's start formed at the receding angle; at
+the reversal their contact lines stay pinned while the angle passes from receding to
+advancing (contact-angle hysteresis), so each keeps at least its volume at the reversal
+until the advancing-angle ring at the falling kappa outgrows it: max(V_r(kappa_0), V_a(kappa)).
+S is then continuous at the reversal. With equal angles nothing of this changes a value.
+
 S at point k is then (V_water_units + sum of active ring shares at kappa_k) / V_internal.
 The sum over points uses one table of V_e on a log grid of kappa spanning the curve's points
 (its ends are grid nodes) and linear interpolation between nodes: the shares active at a
@@ -35,14 +42,18 @@ from .cooperative import CooperativeGeometry
 GRID = 32      # nodes of the kappa table (log-spaced; linear interpolation between them)
 
 
-def _table(geometry: CooperativeGeometry, kappas: np.ndarray) -> np.ndarray:
-    """(U, 6, G) ring share [m^3] of every unit edge at each kappa (0: no ring): the ring
-    inversions compiled (`_ring_kernels.ring_r1_table`), the toroidal volume closed form
+def _table(geometry: CooperativeGeometry, kappas: np.ndarray,
+           angle_deg: float | None = None) -> np.ndarray:
+    """(U, 6, G) ring share [m^3] of every unit edge at each kappa (0: no ring) at contact
+    angle `angle_deg` (the geometry's if None): the ring inversions compiled
+    (`_ring_kernels.ring_r1_table`), the toroidal volume closed form
     (`ring_geometry.ring_volume`) vectorised."""
     from ._ring_kernels import ring_r1_table
     from .ring_geometry import dihedral_fractions, ring_volume
 
-    rings = geometry.unit_rings()
+    if angle_deg is None:
+        angle_deg = geometry.theta_deg
+    rings = geometry.unit_rings(angle_deg)
     E, UT, AT = rings.packed()
     # one ring per edge: evaluate each edge once (at its first unit) and share it
     ids = geometry.edge_id.ravel()
@@ -55,7 +66,7 @@ def _table(geometry: CooperativeGeometry, kappas: np.ndarray) -> np.ndarray:
                        np.ascontiguousarray(UT.reshape(-1, G)[sel]),
                        np.ascontiguousarray(AT.reshape(-1, G)[sel]),
                        np.ascontiguousarray(kappas, np.float64))        # (E', K)
-    th = float(np.radians(geometry.theta_deg))
+    th = float(np.radians(angle_deg))
     Es = E.reshape(-1, 7)[sel]
     with np.errstate(invalid="ignore", divide="ignore"):
         v_edge = ring_volume(Es[:, 0, None], Es[:, 1, None], Es[:, 2, None], r1, th)
@@ -74,16 +85,23 @@ def _grid(kap: np.ndarray, n: int) -> np.ndarray:
 
 def ring_saturation(geometry: CooperativeGeometry, kap: np.ndarray, unit_start: np.ndarray,
                     unit_end: np.ndarray, edge_level: np.ndarray, internal_units: np.ndarray,
-                    v_internal: float, unit_frozen=None) -> np.ndarray:
+                    v_internal: float, unit_frozen=None, angle_deg: float | None = None,
+                    pinned=None) -> np.ndarray:
     """(P,) ring water / V_internal at each point k (curvature kap[k] [1/m]): unit u counts
     at points unit_start[u] <= k < unit_end[u], the ring on its edge e from point
     max(edge_level[e], 0) on (edge_level -1: from the start); from point unit_frozen[u] on
-    (its air trapped; None: never) its rings keep their value at that point."""
+    (its air trapped; None: never) its rings keep their value at that point. Rings at
+    contact angle `angle_deg` (the geometry's if None); `pinned` (U, 6), optional: the
+    shares of the rings of the start (edge_level -1), which keep at least that volume (their
+    contact lines pinned, until the ring at `angle_deg` outgrows them)."""
     npts = kap.size
     if npts == 0 or v_internal <= 0:
         return np.zeros(npts)
     g = _grid(kap, GRID)
-    tab = _table(geometry, g)                                    # (U, 6, G)
+    tab = _table(geometry, g, angle_deg)                         # (U, 6, G)
+    if pinned is not None:
+        start_ring = (edge_level[geometry.edge_id] < 0)[..., None]
+        tab = np.where(start_ring, np.maximum(tab, pinned[..., None]), tab)
     u = np.flatnonzero(internal_units)
     start = np.maximum(unit_start[u, None], np.maximum(edge_level[geometry.edge_id[u]], 0))
     end = np.broadcast_to(unit_end[u, None], start.shape).copy()
@@ -124,25 +142,33 @@ def ring_saturation(geometry: CooperativeGeometry, kap: np.ndarray, unit_start: 
 
 
 def direct_ring_water(geometry: CooperativeGeometry, kappa: float, unit_air: np.ndarray,
-                      edge_wet: np.ndarray, internal_units: np.ndarray) -> np.ndarray:
-    """(U,) ring water [m^3] in each internal air unit at kappa, evaluated exactly (no table):
-    the reference of `ring_saturation` and the start state of a main imbibition."""
+                      edge_wet: np.ndarray, internal_units: np.ndarray,
+                      angle_deg: float | None = None) -> np.ndarray:
+    """(U,) ring water [m^3] in each internal air unit at kappa and contact angle
+    `angle_deg` (the geometry's if None), evaluated exactly (no table): the reference of
+    `ring_saturation` and the start state of a main imbibition."""
     from .ring_geometry import ring_water_in_units
 
+    if angle_deg is None:
+        angle_deg = geometry.theta_deg
     wet = np.asarray(edge_wet, bool)[geometry.edge_id]
     v = ring_water_in_units(geometry.unit_x, geometry.unit_r, float(kappa), wet,
-                            float(np.radians(geometry.theta_deg)),
-                            rings=geometry.unit_rings())
+                            float(np.radians(angle_deg)),
+                            rings=geometry.unit_rings(angle_deg))
     return np.where(unit_air & internal_units, np.nan_to_num(v, nan=0.0), 0.0)
 
 
 def with_ring_water(curve, network, geometry: CooperativeGeometry, *, edge_level=None,
-                    kappa_initial: float | None = None, initial_wet=None, trap_point=None):
+                    kappa_initial: float | None = None, initial_wet=None, trap_point=None,
+                    angle_deg: float | None = None, initial_angle_deg: float | None = None):
     """The Curve with ring water added to its saturation (and s_initial), see the module
     docstring. Imbibition: `edge_level` (E,) the point from which each edge holds a ring (-1
     from the start, >= P never), `initial_wet` (E,) the start state's rings and
     `kappa_initial` their curvature, `trap_point` (M,) the point at which each pore's air
-    was trapped (-1 at the start, -2 never); drainage: every edge of a drained unit."""
+    was trapped (-1 at the start, -2 never), `initial_angle_deg` the receding angle the
+    start's rings formed at; drainage: every edge of a drained unit. `angle_deg`: the
+    curve's contact angle [degrees] (the receding one of a drainage; None: the
+    geometry's)."""
     up = geometry.unit_pore
     intl = network.pore_internal[up]
     vint = float(network.pore_volume[network.pore_internal].sum())
@@ -162,12 +188,22 @@ def with_ring_water(curve, network, geometry: CooperativeGeometry, *, edge_level
     if trap_point is not None:
         tpu = np.asarray(trap_point, np.int64)[up]
         frozen = np.where(tpu == -2, npts, np.maximum(tpu, 0))
-    s_ring = ring_saturation(geometry, kap, start, end, lev, intl, vint, frozen)
+    theta = geometry.theta_deg if angle_deg is None else float(angle_deg)
+    start_rings = curve.direction == "imbibition" and initial_wet is not None \
+        and bool(kappa_initial) and np.isfinite(kappa_initial) and vint > 0
+    theta0 = theta if initial_angle_deg is None else float(initial_angle_deg)
+    pinned = None
+    if start_rings and theta0 != theta:
+        # the start's rings formed at the receding angle: their contact lines stay pinned
+        # (the angle passes from receding to advancing) until the ring at the advancing
+        # angle outgrows them, so they keep at least their volume at the reversal
+        pinned = _table(geometry, np.array([float(kappa_initial)]), theta0)[..., 0]
+    s_ring = ring_saturation(geometry, kap, start, end, lev, intl, vint, frozen, theta,
+                             pinned)
     s0 = 0.0
-    if curve.direction == "imbibition" and initial_wet is not None and kappa_initial \
-            and np.isfinite(kappa_initial) and vint > 0:
-        s0 = float(direct_ring_water(geometry, kappa_initial, air0, initial_wet, intl).sum()
-                   / vint)
+    if start_rings:
+        s0 = float(direct_ring_water(geometry, kappa_initial, air0, initial_wet, intl,
+                                     theta0).sum() / vint)
     fill = 0.0
     if npts:                     # ring water against the void of the air units at the end
         air_end = intl & ((start < npts) & (end >= npts))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from granpore.invasion import cooperative_geometry, drainage, imbibition, run_processes
+from granpore.invasion.cooperative_engine import residual_rings
 from granpore.invasion.ring_water import direct_ring_water
 from granpore.network import build_network
 from granpore.network.testing import random_packing
@@ -83,3 +84,79 @@ def test_scene_key():
            "invasion": {"ring_water": True, "protocol": "steps"}}
     with pytest.raises(SceneError, match="invasion.ring_water"):
         from_dict(raw)
+
+
+@pytest.fixture(scope="module")
+def hysteresis():
+    """Contact-angle hysteresis: drainage at theta_r = 0, imbibition at theta_a = 30 deg."""
+    pk = random_packing(150, porosity=0.40, mean_radius=1e-4, seed=4)
+    net = build_network(pk, pore_radius=True)
+    g = cooperative_geometry(net, pk, advancing_angle_deg=30.0)
+    c = run_processes(net, ["primary_drainage", "main_imbibition"], geometry=g,
+                      ring_water=True, receding_angle_deg=0.0, advancing_angle_deg=30.0)
+    plain = run_processes(net, ["primary_drainage", "main_imbibition"],
+                          receding_angle_deg=0.0, advancing_angle_deg=30.0)
+    return net, g, c, plain
+
+
+def test_drainage_rings_are_taken_at_the_receding_angle(hysteresis):
+    net, g, c, plain = hysteresis
+    dr, dr0 = c["primary_drainage"], plain["primary_drainage"]
+    up = g.unit_pore
+    intl = net.pore_internal[up]
+    vint = net.pore_volume[net.pore_internal].sum()
+    air = (~dr0.initial_water[up]) | (dr0.pore_event[up] >= 0)
+    wet = np.ones(g.edge_kappa_max.size, bool)
+    kap = dr.pc[-1] / dr.gamma
+    at_r = direct_ring_water(g, kap, air, wet, intl, angle_deg=0.0).sum() / vint
+    at_a = direct_ring_water(g, kap, air, wet, intl).sum() / vint       # 30 degrees
+    ring = dr.saturation[-1] - dr0.saturation[-1]
+    assert ring == pytest.approx(at_r, abs=1e-12)
+    assert at_r > at_a * 1.05                      # the angles differ: the test can tell
+
+
+def test_main_imbibition_keeps_the_pinned_rings_of_the_drainage(hysteresis):
+    """The main imbibition's start rings are the drainage's end rings, at the receding
+    angle: S starts where the drainage ended (their volume at the advancing angle would be
+    smaller) and never falls."""
+    net, g, c, plain = hysteresis
+    dr, im, im0 = c["primary_drainage"], c["main_imbibition"], plain["main_imbibition"]
+    assert im.s_initial == pytest.approx(dr.saturation[-1], abs=1e-12)
+    assert im.saturation[0] >= im.s_initial - 1e-12
+    assert np.all(np.diff(im.saturation) >= -1e-12)
+    np.testing.assert_array_equal(im.pc, im0.pc)
+    # the start's rings are those of the drainage's end, at the receding angle
+    up = g.unit_pore
+    intl = net.pore_internal[up]
+    vint = net.pore_volume[net.pore_internal].sum()
+    wet0 = residual_rings(g, dr, dr.gamma, 0.0)
+    kap0 = dr.pc.max() / dr.gamma
+    air0 = ~im0.initial_water[up]
+    at_r = direct_ring_water(g, kap0, air0, wet0, intl, angle_deg=0.0).sum() / vint
+    at_a = direct_ring_water(g, kap0, air0, wet0, intl).sum() / vint
+    assert im.s_initial - im0.s_initial == pytest.approx(at_r, abs=1e-12)
+    assert at_r > at_a * 1.05     # unpinned, the rings would shrink at the reversal
+
+
+def test_pinned_rings_keep_their_volume_until_outgrown(hysteresis):
+    """ring_saturation with pinned start rings: every start ring holds
+    max(its receding-angle volume at the reversal, its advancing-angle volume now)."""
+    from granpore.invasion.ring_water import _table, ring_saturation
+
+    net, g, c, plain = hysteresis
+    kap0 = c["primary_drainage"].pc.max() / c["primary_drainage"].gamma
+    kap = np.array([kap0, kap0 / 1.3])            # both are nodes of the table: exact
+    up = g.unit_pore
+    intl = net.pore_internal[up]
+    vint = float(net.pore_volume[net.pore_internal].sum())
+    n_u = up.size
+    lev = np.full(g.edge_kappa_max.size, -1, np.int64)
+    pinned = _table(g, kap[:1], 0.0)[..., 0]
+    args = (g, kap, np.zeros(n_u, np.int64), np.full(n_u, 2, np.int64), lev, intl, vint)
+    got = ring_saturation(*args, None, 30.0, pinned)
+    free = ring_saturation(*args, None, 30.0, None)
+    for k in range(2):
+        at_a = _table(g, kap[k:k + 1], 30.0)[..., 0]
+        assert free[k] == pytest.approx(at_a[intl].sum() / vint, rel=1e-12)
+        assert got[k] == pytest.approx(np.maximum(pinned, at_a)[intl].sum() / vint, rel=1e-12)
+    assert got[0] > free[0] * 1.05               # at the reversal the pinning binds
