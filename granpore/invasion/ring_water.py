@@ -28,7 +28,10 @@ The sum over points uses one table of V_e on a log grid of kappa spanning the cu
 point are accumulated per node by one cumulative sum over the points, so the cost is one
 ring evaluation per node and unit edge plus O(units x nodes). The per-unit cap at the void
 is not applied inside the sum; the ring water's share of the void of the air units left at
-the end is reported (``stats["ring_water_air_fill"]``; it must stay well below 1).
+the end is reported (``stats["ring_water_air_fill"]``; it must stay well below 1). Measured
+(random packing, 4000 spheres, main imbibition, every mechanism): the 8,109 air units left
+at the end hold a median 3.5 % of their void as ring water (99th percentile 26 %); one
+exceeds it, by 10 %.
 """
 
 from __future__ import annotations
