@@ -936,6 +936,12 @@ def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
     R = np.asarray(R, float)
     M = len(X)
     out = np.full((M, 6), np.nan)
+    if th == 0.0:
+        # at theta = 0 a face meniscus is a sphere of radius 2/kappa tangent to the face's
+        # spheres (omega = 0); two of them touching on sphere i share its tangent point and
+        # their radius, so they are one sphere tangent to all four: the unit's inscribed
+        # sphere, which is (a). Nothing to search (the numpy reference still searches).
+        return out
     ka = haines_curvature(X, R, th)
     kf = _face_exists_kappa(X, R, th)
     c, sn = np.cos(th), np.sin(th)

@@ -277,6 +277,22 @@ def test_two_menisci_coincide_with_haines_at_theta0():
     assert np.all(kb[fin] > np.broadcast_to(ka[:, None], kb.shape)[fin])
 
 
+def test_two_menisci_never_precede_haines_at_theta0_on_random_units():
+    """The theorem the compiled (b) uses to skip theta = 0: two spherical menisci tangent to
+    the same sphere at the same point are one sphere tangent to all four, the inscribed one
+    (a). The numpy reference still searches: on random polydisperse units it finds no (b)
+    at theta = 0, and finds some at theta = 0.5 rad."""
+    from granpore.network.testing import random_packing
+
+    pk = random_packing(60, porosity=0.40, mean_radius=1e-4, seed=11)
+    net = build_network(pk, pore_radius=True)
+    X, R, ok = rg.unit_spheres(net, pk)
+    X, R = X[ok][:200], R[ok][:200]
+    assert np.all(np.isnan(rg.meniscus_meniscus_curvature_reference(X, R, 0.0)))
+    assert np.all(np.isnan(rg.meniscus_meniscus_curvature(X, R, 0.0)))
+    assert np.isfinite(rg.meniscus_meniscus_curvature_reference(X, R, 0.5)).any()
+
+
 def test_ring_shares_sum_to_one_around_every_edge():
     """The dihedral shares of a ring (its volume taken from the units around its edge) add
     up to the whole ring around every edge of a periodic lattice's interior."""
