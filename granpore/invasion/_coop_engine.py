@@ -123,29 +123,6 @@ def _air_at_start(q, water, fill_level, level):
 
 
 @njit(cache=True, inline="always")
-def _push_corner(t, mm, tp, t_open, filled, water, fill_level, level, tunit, tface, eid, wet,
-                 kd, done_d, m, hk, hv, nh):
-    """Push corner mm of throat t's ring merger (snap-off, item 3 m + t) if it is available
-    and not in the heap yet: both face edges at the corner wet, both pores air at the
-    level's start, the throat open and not filled, a finite kd."""
-    u, f = tunit[t], tface[t]
-    if u < 0 or f < 0 or done_d[t, mm] or filled[t] or not t_open[t]:
-        return nh
-    v = kd[u, f, mm]
-    if not (v == v):
-        return nh
-    if not (_air_at_start(tp[t, 0], water, fill_level, level)
-            and _air_at_start(tp[t, 1], water, fill_level, level)):
-        return nh
-    c = FACES[f, mm]
-    if wet[eid[u, EIDX[c, FACES[f, (mm + 1) % 3]]]] \
-            and wet[eid[u, EIDX[c, FACES[f, (mm + 2) % 3]]]]:
-        done_d[t, mm] = True
-        nh = _heap_push(hk, hv, nh, -v, 3 * m + t)
-    return nh
-
-
-@njit(cache=True, inline="always")
 def _valid(x, m, water, trapped, filled, tp, fill_level, level):
     """Whether heap item x can still happen: its pore air and not trapped, or its throat open
     to air on both sides (at the level's start) and not filled."""
@@ -216,7 +193,8 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, lev
                    done_d, m, hk, hv, nh):
     """Edge g has just got a ring: push the ring-merger corners it may complete (listed in
     ed as t * 3 + corner, open throats and finite kd only, with the corner's other face edge
-    and kd): `_push_corner`'s test, its fixed parts done when the list was built."""
+    and kd) and not in the heap yet: both face edges at the corner wet, both pores air at the
+    level's start, the throat not filled (item 3 m + t)."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
         t = ed[k] // 3
         mm = ed[k] % 3
@@ -387,9 +365,9 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
 
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
-                    unit_pore, uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t,
-                    ec_k, ed_ptr, ed, ed_o, ed_k, kc, kb, kd, use_b, use_c, use_d, water0,
-                    connw0, trapped0, wet0, top, vol, intl):
+                    uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k,
+                    ed_ptr, ed, ed_o, ed_k, kc, kb, use_b, use_c, use_d, water0, connw0,
+                    trapped0, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -438,9 +416,9 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     touched = np.empty(wet0.size, np.int64)
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
-        tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_pore, uthroat,
-        tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc,
-        kb, kd, use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
+        tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
+        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc, kb,
+        use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
         done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
         per_seed, changed_t, touched, air_cut)
@@ -449,9 +427,9 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
 
 
 @njit(cache=True)
-def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_pore, uthroat,
-         tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc,
-         kb, kd, use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
+def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
+         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc, kb,
+         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
          done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
          per_seed, changed_t, touched, air_cut):
@@ -463,13 +441,12 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_
     pt_ptr, pt_t, pt_y, pt_s = borrowed(pt_ptr), borrowed(pt_t), borrowed(pt_y), \
         borrowed(pt_s)
     t_half, pu_ptr, pu_u = borrowed(t_half), borrowed(pu_ptr), borrowed(pu_u)
-    unit_pore, uthroat, tunit, tface = borrowed(unit_pore), borrowed(uthroat), \
-        borrowed(tunit), borrowed(tface)
+    uthroat, tunit, tface = borrowed(uthroat), borrowed(tunit), borrowed(tface)
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
     ec_ptr, ec, ec_p, ec_t, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), \
         borrowed(ec_t), borrowed(ec_k)
     ed_ptr, ed, ed_o, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_o), borrowed(ed_k)
-    kc, kb, kd = borrowed(kc), borrowed(kb), borrowed(kd)
+    kc, kb = borrowed(kc), borrowed(kb)
     top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
     water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
         borrowed(connw)
@@ -502,10 +479,11 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_
                 nh = _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet,
                                     filled, connw, water, trapped, top, kc, kb, use_b, use_c,
                                     done_body, done_c, done_b, m, hk, hv, nh)
-        if use_d:
-            for mm in range(3):
-                nh = _push_corner(t, mm, tp, t_open, filled, water, fill_level, level, tunit,
-                                  tface, eid, wet, kd, done_d, m, hk, hv, nh)
+    if use_d:                        # ... and every ring merger whose two rings exist
+        for g in range(wet.size):
+            if wet[g]:
+                nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level,
+                                    level, wet, done_d, m, hk, hv, nh)
     n_pushes = nh
     nlev = 0
     s_vol = 0.0
@@ -608,9 +586,6 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, unit_
                 for i in range(nnew):
                     y0 = newly[i]
                     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
-                        y = pt_y[k]
-                        if water[y] or trapped[y] or top[y]:
-                            continue
                         nh = _on_face_water(pt_t[k], pt_s[k], tp, t_open, bthr, tu2, tf2,
                                                     uthroat, eid, wet, filled, connw, water,
                                                     trapped, top, kc, kb, use_b, use_c,

@@ -280,11 +280,8 @@ class CooperativeGeometry:
         (`edge_kappa_max` at the geometry's own angle)."""
         if theta_deg == self.theta_deg:
             return self.edge_kappa_max
-        km = self.unit_rings(theta_deg).kappa_max
-        out = np.full(self.edge_kappa_max.size, -np.inf)
-        np.maximum.at(out, self.edge_id.ravel(),
-                      np.where(np.isnan(km), -np.inf, km).ravel())
-        return out
+        return _edge_limits(self.unit_rings(theta_deg), self.edge_id,
+                            self.edge_kappa_max.size)
 
     def check(self, network: PoreNetwork, theta_deg: float, mech) -> None:
         """NetworkError/ValueError if this geometry was not computed for `network`, the
@@ -355,14 +352,25 @@ def _units(network: PoreNetwork) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
             np.arange(network.n_pores, dtype=np.int64), network.throat_pores)
 
 
-def _ring_mergers(X, R, th, rings, spheres, tunits, tf, side, good) -> np.ndarray:
-    """(d) on the throat faces only, each computed once: on the throat's chosen side (`side`),
-    then copied to the same face of the interior unit on the other side, corner by corner
-    (matched by sphere id). The merger of a face depends on its three spheres alone."""
+def _edge_limits(rings, eid: np.ndarray, n_edges: int) -> np.ndarray:
+    """(E,) gap limit kappa_max [1/m] of each global edge from the unit edges' ring families
+    (-inf where no ring exists)."""
+    km = np.where(np.isnan(rings.kappa_max), -np.inf, rings.kappa_max)
+    out = np.full(n_edges, -np.inf)
+    np.maximum.at(out, eid.ravel(), km.ravel())
+    return out
+
+
+def _ring_mergers(X, R, th, rings, spheres, tunits, tf, side, good, throat_unit,
+                  throat_face) -> np.ndarray:
+    """(d) on the throat faces only, each computed once: on the throat's chosen side
+    (throat_unit / throat_face), then copied to the same face of the interior unit on the
+    other side, corner by corner (matched by sphere id). The merger of a face depends on its
+    three spheres alone."""
     from .ring_geometry import FACES, ring_merger_curvature
 
-    rows = np.flatnonzero(tf[np.arange(tf.shape[0]), side] >= 0)
-    u0, f0 = tunits[rows, side[rows]], tf[rows, side[rows]]
+    rows = np.flatnonzero(throat_unit >= 0)
+    u0, f0 = throat_unit[rows], throat_face[rows]
     need = np.zeros((X.shape[0], 4), bool)
     need[u0, f0] = True
     kd = ring_merger_curvature(X, R, th, rings, faces=need)
@@ -450,11 +458,7 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
                                    ug.unit_x, ug.unit_r, ug.rings)
     t = time.perf_counter()
     rings = rg.UnitRings(X, R, th, edge_id=eid) if {"c", "d"} & set(mech) else None
-    kmax = np.full(n_edges, np.inf)
-    if rings is not None:
-        km = np.where(np.isnan(rings.kappa_max), -np.inf, rings.kappa_max)
-        kmax[:] = -np.inf
-        np.maximum.at(kmax, eid.ravel(), km.ravel())
+    kmax = np.full(n_edges, np.inf) if rings is None else _edge_limits(rings, eid, n_edges)
     timings["rings_s"] = time.perf_counter() - t
     nan3 = np.full((u, 4, 3), np.nan)
     parts = {}
@@ -462,7 +466,8 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
                               np.full((u, 6), np.nan)),
                              ("c", lambda: rg.meniscus_ring_curvature(X, R, th, rings), nan3),
                              ("d", lambda: _ring_mergers(X, R, th, rings, spheres, tunits, tf,
-                                                         side, good), nan3)):
+                                                         side, good, throat_unit,
+                                                         throat_face), nan3)):
         t = time.perf_counter()
         parts[name] = np.ascontiguousarray(fun() if name in mech else empty, np.float64)
         timings[f"{name}_s"] = time.perf_counter() - t

@@ -90,12 +90,12 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     _, connw0, air_linked = labels(topo, t_open[topo.throat], water0, network.pore_bottom,
                                    network.pore_top)
     out = _call(cooperative_run, tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pt_y"],
-                tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"], geometry.unit_pore,
-                geometry.unit_throat, geometry.throat_unit, geometry.throat_face, tab["tu2"],
-                tab["tf2"], geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"],
-                tab["ec_t"], tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"],
-                geometry.kc, geometry.kb, geometry.kd, "b" in mech, "c" in mech, "d" in mech,
-                water0, connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
+                tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"], geometry.unit_throat,
+                geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
+                geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_t"],
+                tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], geometry.kc,
+                geometry.kb, "b" in mech, "c" in mech, "d" in mech, water0,
+                connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
                 network.pore_top, network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out

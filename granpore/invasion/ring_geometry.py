@@ -685,11 +685,8 @@ class UnitRings:
         gathered to every unit edge; rows with a NaN sphere get their own (NaN) family."""
         cols = [(R[:, a], R[:, b], _norm(X[:, b] - X[:, a])) for a, b in EDGES]
         R1, R2, d = (np.stack([c[i] for c in cols], 1) for i in range(3))
-        key = np.where(np.isfinite(d), edge_id, -1)
-        keys, first, inv = np.unique(key.ravel(), return_index=True, return_inverse=True)
-        if keys.size and keys[0] < 0:      # NaN rows: no ring, kept apart from every edge
-            bad = key.ravel() < 0
-            first[0] = np.flatnonzero(bad)[0]
+        key = np.where(np.isfinite(d), edge_id, -1)     # NaN rows share one NaN family
+        _, first, inv = np.unique(key.ravel(), return_index=True, return_inverse=True)
         rep = _EdgeRings(R1.ravel()[first], R2.ravel()[first], d.ravel()[first], theta)
         inv = inv.reshape(key.shape)
         for e in range(len(EDGES)):
