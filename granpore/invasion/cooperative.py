@@ -400,8 +400,9 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
     advancing_angle_deg : float
         Advancing contact angle theta_a [degrees], 0 <= theta_a < 90.
     mechanisms : str or iterable
-        The criteria to compute (`parse_mechanisms`; the ring families are computed for
-        (c) and (d)).
+        The criteria to compute (`parse_mechanisms`). The ring families and their gap
+        limits are computed whatever the criteria (ring water and the rings a main
+        imbibition starts with need them).
     unit_geometry : CooperativeGeometry, optional
         The geometry of the same units at the same angle (e.g. of the unit network this
         merged network was merged from): its per-unit criteria are reused and only the
@@ -457,8 +458,10 @@ def cooperative_geometry(network: PoreNetwork, packing, *, advancing_angle_deg: 
                                    ug.kb, ug.kc, ug.kd, {**timings, "reused": True},
                                    ug.unit_x, ug.unit_r, ug.rings)
     t = time.perf_counter()
-    rings = rg.UnitRings(X, R, th, edge_id=eid) if {"c", "d"} & set(mech) else None
-    kmax = np.full(n_edges, np.inf) if rings is None else _edge_limits(rings, eid, n_edges)
+    # the ring families always: besides (c) and (d), the gap limits decide which rings the
+    # start of a main imbibition keeps, also for ring water without any mechanism
+    rings = rg.UnitRings(X, R, th, edge_id=eid)
+    kmax = _edge_limits(rings, eid, n_edges)
     timings["rings_s"] = time.perf_counter() - t
     nan3 = np.full((u, 4, 3), np.nan)
     parts = {}

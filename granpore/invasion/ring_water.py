@@ -26,12 +26,17 @@ S at point k is then (V_water_units + sum of active ring shares at kappa_k) / V_
 The sum over points uses one table of V_e on a log grid of kappa spanning the curve's points
 (its ends are grid nodes) and linear interpolation between nodes: the shares active at a
 point are accumulated per node by one cumulative sum over the points, so the cost is one
-ring evaluation per node and unit edge plus O(units x nodes). The per-unit cap at the void
-is not applied inside the sum; the ring water's share of the void of the air units left at
-the end is reported (``stats["ring_water_air_fill"]``; it must stay well below 1). Measured
-(random packing, 4000 spheres, main imbibition, every mechanism): the 8,109 air units left
-at the end hold a median 3.5 % of their void as ring water (99th percentile 26 %); one
-exceeds it, by 10 %.
+ring evaluation per node and unit edge plus O(units x nodes).
+
+Cap. A pore's ring water cannot exceed its void (the rings are taken from it): at every
+point, each pore counts min(its ring water, its void). Only pores whose ring water could
+exceed the void (a bound from the table nodes) are evaluated point by point, so the cap
+costs tens of ms at 4000 spheres. It rarely binds: on a random packing of 4000 spheres
+(main imbibition, every mechanism) the 8,109 air units left at the end hold a median 3.5 %
+of their void as ring water (99th percentile 26 %), one unit exceeded its void, by 10 %,
+and the cap lowers S by 2.6e-7; on the cooperative study's Hostun and equal-sphere packings
+it changes no value. The ring water's share of the void of the air units left at the end
+is reported (``stats["ring_water_air_fill"]``).
 """
 
 from __future__ import annotations
@@ -89,14 +94,16 @@ def _grid(kap: np.ndarray, n: int) -> np.ndarray:
 def ring_saturation(geometry: CooperativeGeometry, kap: np.ndarray, unit_start: np.ndarray,
                     unit_end: np.ndarray, edge_level: np.ndarray, internal_units: np.ndarray,
                     v_internal: float, unit_frozen=None, angle_deg: float | None = None,
-                    pinned=None) -> np.ndarray:
+                    pinned=None, pore_void=None) -> np.ndarray:
     """(P,) ring water / V_internal at each point k (curvature kap[k] [1/m]): unit u counts
     at points unit_start[u] <= k < unit_end[u], the ring on its edge e from point
     max(edge_level[e], 0) on (edge_level -1: from the start); from point unit_frozen[u] on
     (its air trapped; None: never) its rings keep their value at that point. Rings at
     contact angle `angle_deg` (the geometry's if None); `pinned` (U, 6), optional: the
     shares of the rings of the start (edge_level -1), which keep at least that volume (their
-    contact lines pinned, until the ring at `angle_deg` outgrows them)."""
+    contact lines pinned, until the ring at `angle_deg` outgrows them). `pore_void` (M,)
+    [m^3], optional: the ring water of each pore (the units of ``geometry.unit_pore``) is
+    capped at its void (`_cap_correction`)."""
     npts = kap.size
     if npts == 0 or v_internal <= 0:
         return np.zeros(npts)
@@ -141,7 +148,72 @@ def ring_saturation(geometry: CooperativeGeometry, kap: np.ndarray, unit_start: 
         const = np.zeros(npts + 1)
         np.add.at(const, fk + 1, val)
         s = s + np.cumsum(const)[:npts]
+    if pore_void is not None:
+        rows = (uu[keep], ee[keep], start[keep], end[keep], np.where(hold, frozen, npts)[keep])
+        s = s + _cap_correction(geometry.unit_pore, np.asarray(pore_void, float), tab, rows,
+                                npts, wts)
     return s / v_internal
+
+
+def _cap_correction(unit_pore: np.ndarray, pore_void: np.ndarray, tab: np.ndarray, rows,
+                    npts: int, wts, chunk: int = 1_000_000) -> np.ndarray:
+    """(P,) the change [m^3] of the summed ring water when each pore's ring water is capped
+    at its void: sum over pores of min(r_p(k), V_p) - r_p(k) (<= 0). rows = (unit, edge
+    slot, first point, end point, frozen point) of every active ring share, as in
+    `ring_saturation`: the share is interpolated in `tab` at points first <= k < end, and
+    holds its value at the frozen point after it (frozen = P: never). Only pores whose
+    largest possible ring water exceeds the void are evaluated point by point, whole pores
+    per chunk of about `chunk` values; the bound sums, per share, its largest table value
+    over the nodes that bracket its active points (all nodes if the curve's kappa is not
+    monotone)."""
+    u, e, st, en, fr = rows
+    out = np.zeros(npts)
+    if u.size == 0:
+        return out
+    p = unit_pore[u]
+    vmax = tab[u, e]                          # (rows, G): interpolated values lie between
+    if wts is not None:                       # the nodes that bracket them
+        j = wts[0]
+        if np.all(np.diff(j) <= 0) or np.all(np.diff(j) >= 0):   # monotone curve: the
+            a, b = j[st], j[np.maximum(en - 1, st)]                 # ends of each range
+            lo, hi = np.minimum(a, b), np.maximum(a, b) + 1
+            g = np.arange(vmax.shape[1])
+            vmax = np.where((g >= lo[:, None]) & (g <= hi[:, None]), vmax, 0.0)
+    bound = np.bincount(p, weights=vmax.max(axis=1), minlength=pore_void.size)
+    risk = np.flatnonzero(bound > pore_void)
+    if risk.size == 0:
+        return out
+    sel = np.isin(p, risk)
+    order = np.argsort(p[sel], kind="stable")
+    u, e, st, en, fr, p = (a[sel][order] for a in (u, e, st, en, fr, p))
+    k = np.arange(npts)
+    if wts is None:
+        def at(t):
+            return np.broadcast_to(t[:, :1], (t.shape[0], npts))
+    else:
+        j, w = wts
+
+        def at(t):
+            return (1.0 - w) * t[:, j] + w * t[:, j + 1]
+    bounds = np.flatnonzero(np.r_[True, p[1:] != p[:-1], True])        # pore groups
+    lo = 0
+    while lo < bounds.size - 1:
+        hi = lo + 1                        # whole pores per chunk, at least one
+        while hi < bounds.size - 1 and (bounds[hi + 1] - bounds[lo]) * npts <= chunk:
+            hi += 1
+        a, b = bounds[lo], bounds[hi]
+        v = at(tab[u[a:b], e[a:b]])                                    # (rows, P)
+        active = (k >= st[a:b, None]) & (k < en[a:b, None])
+        frz = np.minimum(fr[a:b], npts - 1)
+        held = v[np.arange(b - a), frz][:, None] * (k > fr[a:b, None])
+        r = np.where(active, v, 0.0) + held
+        grp = np.searchsorted(bounds[lo:hi + 1], np.arange(a, b), side="right") - 1
+        rp = np.zeros((hi - lo, npts))
+        np.add.at(rp, grp, r)
+        vp = pore_void[p[bounds[lo:hi]]][:, None]
+        out += (np.minimum(rp, vp) - rp).sum(axis=0)
+        lo = hi
+    return out
 
 
 def direct_ring_water(geometry: CooperativeGeometry, kappa: float, unit_air: np.ndarray,
@@ -202,11 +274,13 @@ def with_ring_water(curve, network, geometry: CooperativeGeometry, *, edge_level
         # angle outgrows them, so they keep at least their volume at the reversal
         pinned = _table(geometry, np.array([float(kappa_initial)]), theta0)[..., 0]
     s_ring = ring_saturation(geometry, kap, start, end, lev, intl, vint, frozen, theta,
-                             pinned)
+                             pinned, pore_void=network.pore_volume)
     s0 = 0.0
     if start_rings:
-        s0 = float(direct_ring_water(geometry, kappa_initial, air0, initial_wet, intl,
-                                     theta0).sum() / vint)
+        v0 = np.bincount(up, weights=direct_ring_water(geometry, kappa_initial, air0,
+                                                       initial_wet, intl, theta0),
+                         minlength=network.n_pores)
+        s0 = float(np.minimum(v0, network.pore_volume).sum() / vint)   # capped at the void
     fill = 0.0
     if npts:                     # ring water against the void of the air units at the end
         air_end = intl & ((start < npts) & (end >= npts))

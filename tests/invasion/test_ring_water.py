@@ -160,3 +160,97 @@ def test_pinned_rings_keep_their_volume_until_outgrown(hysteresis):
         assert free[k] == pytest.approx(at_a[intl].sum() / vint, rel=1e-12)
         assert got[k] == pytest.approx(np.maximum(pinned, at_a)[intl].sum() / vint, rel=1e-12)
     assert got[0] > free[0] * 1.05               # at the reversal the pinning binds
+
+
+def _imbibition_rows(case):
+    """The ring_saturation arguments of a primary imbibition with every mechanism (the
+    engine's own edge levels; the units left air hold their rings from mid-curve on, as a
+    trapped unit does)."""
+    from granpore.invasion.ring_water import imbibition_edge_levels
+
+    pk, net, g = case
+    im = imbibition(net, cooperative="all", geometry=g)
+    up = g.unit_pore
+    npts = im.pc.size
+    ev = im.pore_event[up]
+    start = np.zeros(up.size, np.int64)
+    end = np.where(ev >= 0, ev, npts)
+    lev = imbibition_edge_levels(g, np.zeros(net.n_pores, bool), im.pore_event,
+                                 np.zeros(g.edge_kappa_max.size, bool))
+    vint = float(net.pore_volume[net.pore_internal].sum())
+    frozen = np.where(ev >= 0, npts, npts // 2)
+    return net, g, im.pc / im.gamma, start, end, lev, net.pore_internal[up], vint, frozen
+
+
+def test_ring_water_cap_limits(case):
+    """The cap at each pore's void: an infinite void changes nothing, bit for bit; a zero
+    void leaves no ring water; the real voids never raise it."""
+    from granpore.invasion.ring_water import ring_saturation
+
+    net, g, kap, start, end, lev, intl, vint, fz = _imbibition_rows(case)
+    free = ring_saturation(g, kap, start, end, lev, intl, vint, fz)
+    assert free[-1] > 0
+    inf = ring_saturation(g, kap, start, end, lev, intl, vint, fz,
+                          pore_void=np.full(net.n_pores, np.inf))
+    np.testing.assert_array_equal(inf, free)
+    zero = ring_saturation(g, kap, start, end, lev, intl, vint, fz,
+                           pore_void=np.zeros(net.n_pores))
+    np.testing.assert_allclose(zero, 0.0, atol=1e-12 * free.max())
+    real = ring_saturation(g, kap, start, end, lev, intl, vint, fz, pore_void=net.pore_volume)
+    assert np.all(real <= free + 1e-15)
+
+
+def test_ring_water_cap_binds_pore_by_pore(case, monkeypatch):
+    """Voids set below the largest ring water of a few pores: S loses, at every point, what
+    those pores hold above their void, each pore's ring water taken alone (ring_saturation
+    on that pore's units only, uncapped)."""
+    from granpore.invasion.ring_water import ring_saturation
+
+    net, g, kap, start, end, lev, intl, vint, fz = _imbibition_rows(case)
+    up = g.unit_pore
+    free = ring_saturation(g, kap, start, end, lev, intl, vint, fz)
+    alone = {}
+    held = np.bincount(up, weights=fz < kap.size, minlength=net.n_pores) > 0
+    for want in (True, False):             # three pores whose rings are held, three filled
+        n = 0
+        for p in np.unique(up[intl & (held[up] == want)]):
+            r = ring_saturation(g, kap, start, end, lev, intl & (up == p), vint, fz) * vint
+            if r.max() > 0:
+                alone[p] = r
+                n += 1
+            if n == 3:
+                break
+    assert len(alone) == 6
+    void = np.full(net.n_pores, np.inf)
+    expect = free * vint
+    for i, (p, r) in enumerate(alone.items()):
+        void[p] = r.max() * (0.2 + 0.15 * i)       # 0.2 ... 0.95 of its largest
+        expect = expect + np.minimum(r, void[p]) - r
+    got = ring_saturation(g, kap, start, end, lev, intl, vint, fz, pore_void=void) * vint
+    assert np.any(expect < free * vint * (1 - 1e-9))           # the cap binds
+    np.testing.assert_allclose(got, expect, rtol=1e-12, atol=1e-12 * expect.max())
+    # in chunks of one pore at a time, the same
+    import functools
+
+    from granpore.invasion import ring_water as rw
+
+    monkeypatch.setattr(rw, "_cap_correction", functools.partial(rw._cap_correction, chunk=1))
+    got1 = ring_saturation(g, kap, start, end, lev, intl, vint, fz, pore_void=void) * vint
+    np.testing.assert_allclose(got1, got, rtol=1e-13, atol=1e-13 * expect.max())
+
+
+def test_ring_water_without_mechanisms_keeps_the_gap_limits(case):
+    """Ring water alone (no mechanism; the geometry computed from the packing): the gapped
+    rings rupture in the drainage as with every mechanism on, so the main imbibition's
+    curve is the one computed with the full geometry. (The gap limits were +inf before,
+    and every gapped ring survived the drainage.)"""
+    pk, net, g = case
+    none = cooperative_geometry(net, pk, mechanisms=())
+    assert np.isfinite(g.edge_kappa_max).any()
+    np.testing.assert_array_equal(none.edge_kappa_max, g.edge_kappa_max)
+    a = run_processes(net, ["main_imbibition"], ring_water=True, packing=pk,
+                      cooperative="none")["main_imbibition"]
+    b = run_processes(net, ["main_imbibition"], ring_water=True, geometry=g,
+                      cooperative="none")["main_imbibition"]
+    np.testing.assert_array_equal(a.saturation, b.saturation)
+    assert a.s_initial == b.s_initial
