@@ -697,7 +697,8 @@ def _add_cache(sub):
     sp.add_argument("--clear", action="store_true", help="remove entries (all, or those "
                     "selected by --stage / --older-than)")
     sp.add_argument("--stage", action="append", choices=["packing", "network", "merge",
-                                                          "invasion", "fit", "figure"],
+                                                          "geometry", "invasion", "fit",
+                                                          "figure"],
                     help="only this stage (repeatable)")
     sp.add_argument("--older-than", type=float, metavar="DAYS", help="only entries not used "
                     "for DAYS days (without --clear: show what would go)")

@@ -10,6 +10,9 @@ of exactly the inputs it depends on (`Scene.stage_hash`) plus the granpore and L
             radii only for presets that use them (with the receding angle when it is not 0)
   merge     network key + the merge criterion, its constant and options (only when
             [network] merge is not "none"; granpore.network.merge)
+  geometry  the (merged) network's key + the mechanisms + the advancing angle: the sphere
+            geometry of cooperative imbibition and ring water (`cooperative_geometry`),
+            computed only when the invasion stage runs and needs it
   invasion  network key (+ merge criterion) + preset, processes, protocol, Pc steps (and the
             [invasion.sweeps] switches with the sweeps protocol; the contact angles when not
             0). The surface tension is not in the key: gamma only rescales Pc, so a cached
@@ -154,7 +157,20 @@ def plan(scene: Scene, cache: StageCache | None = None) -> list[dict[str, str]]:
         nkey = cached_network_key(scene, cache) or keys["network"]
         rows.append(_plan_row("merge", cache.status("merge", merge_key(nkey, spec)),
                               f"merged pores, {spec.label} (at most {spec.max_units} units)"))
-    rows.append(_plan_row("invasion", cache.status("invasion", keys["invasion"]),
+    inv_status = cache.status("invasion", keys["invasion"])
+    if needs_geometry(scene):
+        from .invasion.cooperative import mechanisms_label
+        from .scene import cooperative_mechanisms
+
+        what = (f"cooperative geometry ({mechanisms_label(cooperative_mechanisms(scene))}, "
+                f"advancing angle {convention(scene).advancing_angle_deg} deg)")
+        if inv_status == "cached":
+            rows.append({"stage": "geometry", "status": "skip",
+                         "why": f"the curves are cached; {what}"})
+        else:
+            rows.append(_plan_row("geometry",
+                                  cache.status("geometry", geometry_key(scene, cache)), what))
+    rows.append(_plan_row("invasion", inv_status,
                           f"{', '.join(_expanded(procs))} ({scene.invasion['protocol']}, "
                           f"preset {scene.invasion['preset']})"))
     rows.append(_plan_row("fit", cache.status("fit", fit_key(scene)), "Van Genuchten per process"))
@@ -256,10 +272,55 @@ def get_merged(scene: Scene, packing, network, cache: StageCache):
     return net, len(cache.hits) > n_hits
 
 
-def get_curves(scene: Scene, network, cache: StageCache, packing=None):
+def needs_geometry(scene: Scene) -> bool:
+    """Whether the scene's invasion needs the cooperative sphere geometry: a cooperative
+    mechanism with an imbibition among its processes, or ring water."""
+    from .scene import cooperative_mechanisms
+
+    procs = _expanded(scene.invasion["processes"])
+    ring = scene.invasion.get("ring_water", False)
+    return bool(cooperative_mechanisms(scene) or ring) and (
+        ring or any(p.endswith("imbibition") for p in procs))
+
+
+def geometry_key(scene: Scene, cache: StageCache) -> str:
+    """Cache key of the scene's cooperative geometry: the key of the network it is computed
+    on (the merged one's when [network] merge is on), the mechanisms, the advancing angle."""
+    from .invasion.cooperative import mechanisms_label
+    from .scene import cooperative_mechanisms
+
+    nkey = cached_network_key(scene, cache, verify=False) or stage_keys(scene)["network"]
+    spec = merge_spec(scene)
+    base = merge_key(nkey, spec) if spec.active else nkey
+    return stage_key("geometry", base, layout=1,
+                     mechanisms=mechanisms_label(cooperative_mechanisms(scene)),
+                     advancing_angle_deg=float(convention(scene).advancing_angle_deg))
+
+
+def get_geometry(scene: Scene, packing, network, cache: StageCache):
+    """(the cooperative geometry of the scene's network, cache hit): `cooperative_geometry`
+    of the network the invasion runs on, at the scene's advancing angle, for its
+    mechanisms."""
+    from .invasion.cooperative import CooperativeGeometry, cooperative_geometry
+    from .scene import cooperative_mechanisms
+
+    def compute():
+        return cooperative_geometry(network, packing, mechanisms=cooperative_mechanisms(scene),
+                                    advancing_angle_deg=convention(scene).advancing_angle_deg)
+
+    n_hits = len(cache.hits)
+    geo = cache.get_or_run("geometry", geometry_key(scene, cache), compute,
+                           lambda g, d: g.save(d / "geometry.npz"),
+                           lambda d: CooperativeGeometry.load(d / "geometry.npz"))
+    return geo, len(cache.hits) > n_hits
+
+
+def get_curves(scene: Scene, network, cache: StageCache, packing=None,
+               progress: Callable | None = None):
     """The scene's curves by process and whether they came from the cache (a cached run at
-    another surface tension is rescaled). Cooperative imbibition needs `packing` (its
-    sphere geometry)."""
+    another surface tension is rescaled). Cooperative imbibition and ring water need
+    `packing` (their sphere geometry, the geometry stage: computed, or read from the cache,
+    only when the curves are computed)."""
     from .invasion import run_processes
     from .scene import cooperative_mechanisms
 
@@ -267,17 +328,22 @@ def get_curves(scene: Scene, network, cache: StageCache, packing=None):
     gamma = inv["surface_tension"]
 
     def compute():
+        geometry = None
+        if packing is not None and needs_geometry(scene):
+            if progress is not None:
+                progress({"stage": "geometry"})
+            geometry, _ = get_geometry(scene, packing, network, cache)
         return run_processes(network, _expanded(inv["processes"]), gamma=gamma,
                              preset=convention(scene), protocol=inv["protocol"],
                              pc_steps=inv["pc_steps"],
                              sweeps=inv["sweeps"] if inv["protocol"] == "sweeps" else None,
                              cooperative=cooperative_mechanisms(scene), packing=packing,
-                             ring_water=inv.get("ring_water", False))
+                             geometry=geometry, ring_water=inv.get("ring_water", False))
 
     key = stage_keys(scene)["invasion"]
     n_hits = len(cache.hits)
     curves = cache.get_or_run("invasion", key, compute, _save_curves, _load_curves)
-    hit = len(cache.hits) > n_hits
+    hit = "invasion" in cache.hits[n_hits:]         # (the geometry stage may hit inside)
     curves = {p: (c if np.isclose(c.gamma, gamma, rtol=1e-15) else c.rescaled(gamma))
               for p, c in curves.items()}
     return curves, hit
@@ -458,7 +524,11 @@ def run_scene(scene: Scene | str | Path, out_dir: str | Path | None = None, *,
 
     t = time.perf_counter()
     say({"stage": "invasion"})
-    res.curves, res.cached["invasion"] = get_curves(scene, res.network, cache, res.packing)
+    n0 = len(cache.hits), len(cache.misses)
+    res.curves, res.cached["invasion"] = get_curves(scene, res.network, cache, res.packing,
+                                                    progress=say)
+    if "geometry" in cache.hits[n0[0]:] + cache.misses[n0[1]:]:
+        res.cached["geometry"] = "geometry" in cache.hits[n0[0]:]
     res.timings["invasion_s"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -172,6 +172,7 @@ Cambridge University Press (ch. 4: snap-off and cooperative pore filling I_n).
 """
 
 from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -282,6 +283,42 @@ class CooperativeGeometry:
             return self.edge_kappa_max
         return _edge_limits(self.unit_rings(theta_deg), self.edge_id,
                             self.edge_kappa_max.size)
+
+    _ARRAYS = ("unit_pore", "edge_id", "edge_kappa_max", "unit_throat", "throat_unit",
+               "throat_face", "kb", "kc", "kd", "unit_x", "unit_r")
+
+    def save(self, path) -> Path:
+        """Write to an .npz (the arrays and, as JSON text, the angle, the mechanisms, the
+        network's size and the timings), through a temporary name; the ring families are
+        not stored (recomputed when ring water asks for them)."""
+        import json
+
+        from .._atomic import atomic_path
+
+        path = Path(path)
+        arrays = {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}
+        arrays["meta_json"] = np.array(json.dumps({
+            "theta_deg": self.theta_deg, "mechanisms": list(self.mechanisms),
+            "n_pores": self.n_pores, "n_throats": self.n_throats,
+            "timings": self.timings, "layout": 1}))
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "CooperativeGeometry":
+        """Read a geometry written by `save` (NetworkError if the file is not one)."""
+        import json
+
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in (*cls._ARRAYS, "meta_json") if k not in z.files]
+            if missing:
+                raise NetworkError(f"{path}: not a cooperative geometry (missing {missing})")
+            kw = {k: z[k] for k in cls._ARRAYS}
+            meta = json.loads(str(z["meta_json"]))
+        return cls(float(meta["theta_deg"]), tuple(meta["mechanisms"]), int(meta["n_pores"]),
+                   int(meta["n_throats"]), **kw, timings=dict(meta["timings"]))
 
     def check(self, network: PoreNetwork, theta_deg: float, mech) -> None:
         """NetworkError/ValueError if this geometry was not computed for `network`, the

@@ -92,6 +92,37 @@ def test_pipeline_runs_and_caches_cooperative_curves(packing_file, tmp_path):
     assert g.network.throat_radius_msp is not None
 
 
+def test_geometry_is_a_cached_stage(packing_file, tmp_path):
+    """The cooperative geometry is cached under the network's key, the mechanisms and the
+    advancing angle: an invasion that runs again on the same network (ring water switched
+    on here) reads it back, and its curves are those computed with a fresh geometry, bit for
+    bit; another angle computes its own. `plan` shows the stage."""
+    from granpore.pipeline import plan
+
+    cache = StageCache(tmp_path / "cache")
+    first = run_scene(scene_for(packing_file, cooperative="all"), cache=cache, figure=False)
+    assert first.cached["geometry"] is False and first.cached["invasion"] is False
+    ring = scene_for(packing_file, cooperative="all", ring_water=True)
+    rows = {r["stage"]: r for r in plan(ring, cache)}
+    assert rows["geometry"]["status"] == "cached" and rows["invasion"]["status"] == "run"
+    again = run_scene(ring, cache=cache, figure=False)
+    assert again.cached["geometry"] is True and again.cached["invasion"] is False
+    fresh = run_scene(ring, cache=False, figure=False)
+    for p in ("primary_drainage", "main_imbibition"):
+        np.testing.assert_array_equal(again.curves[p].saturation, fresh.curves[p].saturation)
+        np.testing.assert_array_equal(again.curves[p].pc, fresh.curves[p].pc)
+    assert {r["stage"]: r["status"] for r in plan(ring, cache)}["geometry"] == "skip"
+    raw = {"name": "c", "material": {"psd": {"kind": "monodisperse", "radius": 1e-4},
+                                     "advancing_angle_deg": 20.0},
+           "packing": {"file": str(packing_file)},
+           "invasion": {"processes": ["primary_drainage", "main_imbibition"],
+                        "cooperative": "all"}}
+    other = run_scene(from_dict(raw), cache=cache, figure=False)
+    assert other.cached["geometry"] is False
+    assert "geometry" not in run_scene(scene_for(packing_file), cache=cache,
+                                       figure=False).cached
+
+
 def test_cli_cooperative_option(packing_file, tmp_path):
     r = granpore("curves", str(packing_file), "--out", str(tmp_path / "c"), "--no-cache",
                  "--no-figure", "--cooperative", "c,d", "--process",
