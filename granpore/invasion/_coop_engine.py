@@ -1,5 +1,5 @@
-"""Numba kernel of cooperative imbibition: an event heap with lazy invalidation and a
-forward trapping search (rules in `granpore.invasion.cooperative`).
+"""Numba kernel of cooperative imbibition: an event heap with lazy invalidation and exact
+trapping kept by support levels (rules in `granpore.invasion.cooperative`).
 
 Terms. Pores p (units, or merged groups of units), throats t, units u (tetrahedra: the
 geometry of the mechanisms is per unit), edges e (global ids of sphere pairs). kappa =
@@ -20,21 +20,27 @@ the running minimum). Eligibility of the air (trapping) is frozen for the level,
 throat's snap-off needs both its pores air at the level's start: the naive oracle
 `cooperative_reference` applies the same rule round by round.
 
-Trapping. After each level, an interleaved search from the air neighbours of what changed
-(pores filled, throats closed) finds every air piece cut off from the top reservoir: each
-seed grows a breadth-first search, one node per seed per round; searches that meet merge;
-a search that runs out of nodes without reaching the top is a trapped piece; the search
-stops when at most one unresolved piece is left (every piece holds a seed, so the last one
-holds the top reservoir), or, once some search reached the top, when every other piece is
-resolved. Cost: the trapped pieces plus a few local steps per event, so the run is
-O(N log N) in practice (the heap).
+Trapping. Every air pore linked to the top reservoir keeps a support level: a top pore is
+supported; any other is supported by an air neighbour (open link, no filled throat between)
+of lower level that is itself supported, so following supports downhill reaches the top.
+The levels start as the depths of a widest-path tree of the air from the top pores, grown
+always from the pore expected to stay air longest (smallest body threshold, in 1024
+log-spaced classes): the pores expected to fill early hang at its leaves, and filling them
+takes nobody's support. After each level, the air neighbours of what changed (pores
+filled, throats closed) are checked; a pore that has lost its support passes the check on
+to its neighbours of higher level (a worklist), and the pores left unsupported are
+resolved exactly: each of their pieces is searched breadth first through unsupported pores
+only, until it meets a supported pore (its pores get new levels, breadth first from there)
+or runs out (a trapped piece). Cost: a few checks per event plus the unsupported pores, so
+the run is O(N log N) in practice (the heap).
 
 Implementation. `cooperative_run` allocates every buffer at its final size (the heap holds
 each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of
 them (`granpore._numba.borrowed`): the helpers below take many arrays, and numba's atomic
-reference counting of those arguments took a third of the run before. The per-edge (c) and
-(d) lists carry what their tests read (pore, face throat, partner edge, threshold), and the
-trapping search walks an open-throat adjacency with the pore across each throat.
+reference counting of those arguments took a third of the run before. The (c) criteria are
+read by throat side (kc and ring edge of each face corner, contiguous), the per-edge (c)
+and (d) lists carry what their tests read (pore, partner edge, threshold), and the trapping
+walks an open-throat adjacency with the pore across each throat.
 """
 
 from __future__ import annotations
@@ -135,28 +141,28 @@ def _valid(x, m, water, trapped, filled, tp, fill_level, level):
 
 
 @njit(cache=True, inline="always")
-def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, connw, water,
-                   trapped, top, kc, kb, use_b, use_c, done_body, done_c, done_b, m, hk, hv,
-                   nh):
-    """Throat t has just become a water face of its side-s pore (the other side's water got
-    connected, or t filled): push that pore's body candidate through t and the (c) and (b)
-    candidates of the face."""
-    p = tp[t, s]
-    if water[p] or trapped[p] or top[p] or not t_open[t] or tp[t, 1 - s] == p:
+def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, wet, filled,
+                   connw, water, trapped, top, kb, use_b, use_c, done_body, done_c, done_b, m,
+                   hk, hv, nh):
+    """Throat t has just become a water face of its side-s pore p (the other side's water got
+    connected, or t filled; t is no self-loop): push p's body candidate through t and the
+    (c) and (b) candidates of the face ((c): kc_ts and the ring edges ce_ts of the face's
+    corners, by throat side)."""
+    if water[p] or trapped[p] or top[p] or not t_open[t]:
         return nh
     if not done_body[t, s]:
         done_body[t, s] = True
         nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
-    u, f = tu2[t, s], tf2[t, s]
-    if u < 0 or f < 0:
-        return nh
     if use_c:
         for mm in range(3):
-            v = kc[u, f, mm]
-            if v == v and not done_c[u, f, mm] and wet[eid[u, EIDX[FACES[f, mm], f]]]:
-                done_c[u, f, mm] = True
+            v = kc_ts[t, s, mm]
+            if v == v and not done_c[t, s, mm] and wet[ce_ts[t, s, mm]]:
+                done_c[t, s, mm] = True
                 nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
     if use_b:
+        u, f = tu2[t, s], tf2[t, s]
+        if u < 0 or f < 0:
+            return nh
         for j in range(3):
             e = EIDX[FACES[f, j], FACES[f, (j + 1) % 3]]
             g = EFACES[e, 0] if EFACES[e, 0] != f else EFACES[e, 1]
@@ -169,21 +175,21 @@ def _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet, filled, 
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_t, ec_k, tp, t_open, filled, connw, water, trapped,
-                 top, done_c, m, hk, hv, nh):
+def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, trapped, top,
+                 done_c, m, hk, hv, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
-    ec as u * 12 + f * 3 + corner, finite kc only, with the unit's pore, face f's throat and
-    kc) where face f already has water behind it."""
+    ec as (t * 2 + s) * 3 + corner: the corner of throat t's face on side s, finite kc only,
+    with the pore on that side and kc) where that face already has water behind it."""
     for k in range(ec_ptr[g], ec_ptr[g + 1]):
         p = ec_p[k]
         if water[p] or trapped[p] or top[p]:
             continue
         code = ec[k]
-        u = code // 12
-        f = (code // 3) % 4
+        t = code // 6
+        s = (code // 3) % 2
         mm = code % 3
-        if not done_c[u, f, mm] and _throat_water(ec_t[k], p, tp, t_open, filled, connw):
-            done_c[u, f, mm] = True
+        if not done_c[t, s, mm] and _throat_water(t, p, tp, t_open, filled, connw):
+            done_c[t, s, mm] = True
             nh = _heap_push(hk, hv, nh, -ec_k[k], KIND_C * m + p)
     return nh
 
@@ -208,138 +214,196 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, lev
 
 
 @njit(cache=True, inline="always")
-def _find(parent, x):
-    r = x
-    while parent[r] != r:
-        r = parent[r]
-    while parent[x] != r:
-        nx = parent[x]
-        parent[x] = r
-        x = nx
-    return r
+def _supported(x, lvl, water, trapped, top, umark, stamp, pt_ptr, pt_y, air_cut):
+    """Whether air pore x keeps its support: it is a top pore, or an open air link leads to
+    an air pore of lower support level that has not lost its own support this level."""
+    if top[x]:
+        return True
+    lx = lvl[x]
+    for k in range(pt_ptr[x], pt_ptr[x + 1]):
+        if air_cut[k]:
+            continue
+        y = pt_y[k]
+        if lvl[y] < lx and not (water[y] or trapped[y]) and umark[y] != stamp:
+            return True
+    return False
 
 
 @njit(cache=True, inline="always")
-def _merge(parent, head, tail, nxt, a, b):
-    """Union of search groups a, b (roots); their queues concatenated. Returns the root."""
-    if a == b:
-        return a
-    if b < a:
-        a, b = b, a
-    parent[b] = a
-    if head[b] >= 0:
-        if head[a] < 0:
-            head[a] = head[b]
-        else:
-            nxt[tail[a]] = head[b]
-        tail[a] = tail[b]
-    head[b] = -1
-    tail[b] = -1
-    return a
-
-
-@njit(cache=True, inline="always")
-def _trap_search(seeds, ns, water, top, pt_ptr, pt_y, air_cut, trapped, vis, grp,
-                 nxt, stamp, parent, head, tail, live, buf, trap_level, level):
-    """Mark the air pieces that the seeds' changes cut off from the top reservoir (see the
-    module docstring). vis/grp/nxt/buf are per-pore scratch arrays, parent/head/tail/live
-    per-seed ones (at least ns + 1 long); stamp is new per call. Returns the number of
-    pores expanded."""
-    distinct = 0
-    for i in range(ns):                  # one seed: every piece holds a seed, so one piece
-        if seeds[i] != seeds[0]:
-            distinct = 1
-            break
-    if distinct == 0:
-        return 0
-    topg = ns
-    for i in range(ns + 1):
-        parent[i] = i
-        head[i] = -1
-        tail[i] = -1
-        live[i] = i
-    nvis = 0
-    top_hit = False
+def _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y, air_cut, umark, vmark,
+                 res, inq, wq, uq, bq, stamp, trap_level, level):
+    """Mark the air pieces that this level's changes cut off from the top reservoir, keeping
+    the support levels (see the module docstring). seeds: the air pores whose support the
+    changes may have taken; umark/vmark per-pore stamps, res/inq/wq/uq/bq per-pore scratch.
+    Returns the number of pores examined."""
+    m = lvl.size
+    # 1. the pores that lost their support: a worklist (circular, each pore once at a time)
+    head = 0
+    cnt = 0
     for i in range(ns):
-        s = seeds[i]
-        if vis[s] == stamp:
-            _merge(parent, head, tail, nxt, _find(parent, i), _find(parent, grp[s]))
+        x = seeds[i]
+        if not inq[x]:
+            inq[x] = True
+            wq[(head + cnt) % m] = x
+            cnt += 1
+    nu = 0
+    steps = 0
+    while cnt > 0:
+        x = wq[head]
+        head = (head + 1) % m
+        cnt -= 1
+        inq[x] = False
+        if water[x] or trapped[x] or umark[x] == stamp:
             continue
-        vis[s] = stamp
-        grp[s] = i
-        buf[nvis] = s
-        nvis += 1
-        if top[s]:
-            top_hit = True
-            _merge(parent, head, tail, nxt, _find(parent, i), _find(parent, topg))
-        else:
-            nxt[s] = -1
-            head[i] = s
-            tail[i] = s
-    nlive = ns + 1
-    expanded = 0
-    while True:
-        # compact the live roots; stop test
-        m = 0
-        rt = _find(parent, topg)
-        nontop = 0
-        for j in range(nlive):
-            r = live[j]
-            if parent[r] == r and head[r] >= 0:
-                live[m] = r
-                m += 1
-                if r != rt or not top_hit:
-                    nontop += 1
-        nlive = m
-        if top_hit:
-            if nontop == 0:
-                break
-        elif nlive <= 1:
-            break
-        for j in range(nlive):
-            r = _find(parent, live[j])
-            x = head[r]
-            if x < 0:
+        steps += 1
+        if _supported(x, lvl, water, trapped, top, umark, stamp, pt_ptr, pt_y, air_cut):
+            continue
+        umark[x] = stamp
+        uq[nu] = x
+        nu += 1
+        lx = lvl[x]
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):      # the pores x may have supported
+            if air_cut[k]:
                 continue
-            head[r] = nxt[x]
-            if head[r] < 0:
-                tail[r] = -1
-            expanded += 1
+            z = pt_y[k]
+            if lvl[z] > lx and not inq[z] and not (water[z] or trapped[z]) \
+                    and umark[z] != stamp:
+                inq[z] = True
+                wq[(head + cnt) % m] = z
+                cnt += 1
+    if nu == 0:
+        return steps
+    # 2. each piece of unsupported pores: linked to a supported pore (connected) or not
+    # (trapped); every unsupported pore is expanded once
+    for i in range(nu):
+        s = uq[i]
+        if vmark[s] == stamp:
+            continue
+        vmark[s] = stamp
+        res[s] = 0
+        bq[0] = s
+        nb = 1
+        j = 0
+        conn = False
+        while j < nb and not conn:
+            x = bq[j]
+            j += 1
+            steps += 1
             for k in range(pt_ptr[x], pt_ptr[x + 1]):
+                if air_cut[k]:
+                    continue
                 y = pt_y[k]
-                if water[y] or air_cut[k]:
+                if water[y] or trapped[y]:
                     continue
-                r = _find(parent, r)
-                if vis[y] == stamp:
-                    ry = _find(parent, grp[y])
-                    if ry != r:
-                        r = _merge(parent, head, tail, nxt, r, ry)
-                    continue
-                vis[y] = stamp
-                grp[y] = r
-                buf[nvis] = y
-                nvis += 1
-                if top[y]:
-                    top_hit = True
-                    r = _merge(parent, head, tail, nxt, r, _find(parent, topg))
-                    continue
-                nxt[y] = -1
-                if head[r] < 0:
-                    head[r] = y
-                else:
-                    nxt[tail[r]] = y
-                tail[r] = y
-    rt = _find(parent, topg)
-    for j in range(nvis):
-        x = buf[j]
-        r = _find(parent, grp[x])
-        if head[r] >= 0:            # the last unresolved piece: it holds the top
+                if umark[y] != stamp or (vmark[y] == stamp and res[y] == 1):
+                    conn = True                      # a supported or connected pore
+                    break
+                if vmark[y] != stamp:
+                    vmark[y] = stamp
+                    res[y] = 0
+                    bq[nb] = y
+                    nb += 1
+        for j in range(nb):
+            x = bq[j]
+            if conn:
+                res[x] = 1
+            else:
+                res[x] = 2
+                trapped[x] = True
+                trap_level[x] = level
+    # 3. new support levels for the connected ones: breadth first from the supported pores
+    nb = 0
+    for i in range(nu):
+        x = uq[i]
+        if res[x] != 1:
             continue
-        if top_hit and r == rt:
-            continue
-        trapped[x] = True
-        trap_level[x] = level
-    return expanded
+        best = -1
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):
+            if air_cut[k]:
+                continue
+            y = pt_y[k]
+            if umark[y] != stamp and not (water[y] or trapped[y]) and (best < 0 or
+                                                                       lvl[y] < best):
+                best = lvl[y]
+        if best >= 0:
+            lvl[x] = best + 1
+            umark[x] = 0
+            bq[nb] = x
+            nb += 1
+    j = 0
+    while j < nb:
+        x = bq[j]
+        j += 1
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):
+            if air_cut[k]:
+                continue
+            z = pt_y[k]
+            if umark[z] == stamp and res[z] == 1 and not water[z]:
+                lvl[z] = lvl[x] + 1
+                umark[z] = 0
+                bq[nb] = z
+                nb += 1
+    return steps
+
+
+@njit(cache=True)
+def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bucket, nxt,
+                    seen, n_buckets=1024):
+    """Initial support levels: the depth of a tree of the air grown from the top pores that
+    always extends, next, from the discovered pore expected to stay air longest (smallest
+    body threshold over its faces, in log-spaced buckets: a widest-path tree), so that the
+    pores expected to fill early hang at its leaves and filling them takes no other pore's
+    support. bucket/nxt/seen: per-pore scratch."""
+    m = lvl.size
+    key = np.full(m, np.nan)
+    lo = np.inf
+    hi = -np.inf
+    for x in range(m):              # each pore's key: the log of its largest body threshold
+        v = -np.inf
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):
+            b = bthr[pt_t[k], 1 - pt_s[k]]
+            if b > v:
+                v = b
+        seen[x] = 0
+        if v > 0:
+            key[x] = np.log(v)
+            lo = min(lo, key[x])
+            hi = max(hi, key[x])
+    span = hi - lo if hi > lo else 1.0
+    for x in range(m):              # no finite threshold: the first bucket
+        f = (key[x] - lo) / span if key[x] == key[x] else 0.0
+        bucket[x] = min(n_buckets - 1, max(0, np.int64(f * (n_buckets - 1))))
+    head = np.full(n_buckets, -1, np.int64)
+    big = np.iinfo(np.int64).max
+    cur = n_buckets
+    cnt = 0
+    for x in range(m):
+        lvl[x] = big
+        if top[x] and not (water[x] or trapped[x]):
+            lvl[x] = 0
+            seen[x] = 1
+            b = bucket[x]
+            nxt[x] = head[b]
+            head[b] = x
+            cur = min(cur, b)
+            cnt += 1
+    while cnt > 0:
+        while head[cur] < 0:
+            cur += 1
+        x = head[cur]
+        head[cur] = nxt[x]
+        cnt -= 1
+        for k in range(pt_ptr[x], pt_ptr[x + 1]):
+            y = pt_y[k]
+            if seen[y] or water[y] or trapped[y]:
+                continue
+            seen[y] = 1
+            lvl[y] = lvl[x] + 1
+            b = bucket[y]
+            nxt[y] = head[b]
+            head[b] = y
+            cur = min(cur, b)
+            cnt += 1
 
 
 @njit(cache=True, inline="always")
@@ -365,8 +429,8 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
 
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
-                    uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, kc, kb, use_b, use_c, use_d, water0, connw0,
+                    uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
+                    ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb, use_b, use_c, use_d, water0, connw0,
                     trapped0, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
@@ -388,7 +452,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     pore_kind = np.full(m, -1, np.int64)
     throat_level = np.full(nt, -1, np.int64)
     done_body = np.zeros((nt, 2), np.bool_)
-    done_c = np.zeros(kc.shape, np.bool_)
+    done_c = np.zeros(kc_ts.shape, np.bool_)
     done_b = np.zeros(kb.shape, np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
     # fixed capacities (no buffer grows in the loop): every candidate enters the heap once
@@ -396,7 +460,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     # throat side; every level fills a pore or a throat
     cap = 2 * nt + 1
     if use_c:
-        cap += kc.size
+        cap += kc_ts.size
     if use_b:
         cap += kb.size
     if use_d:
@@ -408,31 +472,32 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     stash_v = np.empty(cap, np.int64)
     lev_k = np.empty(m + nt + 1, np.float64)
     lev_s = np.empty(m + nt + 1, np.float64)
-    per_pore = np.empty((6, m), np.int64)      # search marks, groups, queue links, visited,
-    per_pore[0] = 0                            # changed pores, newly connected pores
-    per_pore[2] = -1
-    per_seed = np.empty((5, ns_cap + 1), np.int64)  # seeds, parents, heads, tails, live
+    per_pore = np.empty((9, m), np.int64)      # support levels, lost-support and visit
+    per_pore[1] = 0                            # stamps, piece states, three queues,
+    per_pore[2] = 0                            # changed pores, newly connected pores
+    in_queue = np.zeros(m, np.bool_)
+    seeds = np.empty(ns_cap, np.int64)
     changed_t = np.empty(nt, np.int64)
     touched = np.empty(wet0.size, np.int64)
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
         tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc, kb,
+        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb,
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
         done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
-        per_seed, changed_t, touched, air_cut)
+        in_queue, seeds, changed_t, touched, air_cut)
     return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
             fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
 
 
 @njit(cache=True)
 def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_t, ec_k, ed_ptr, ed, ed_o, ed_k, kc, kb,
+         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb,
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
          done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
-         per_seed, changed_t, touched, air_cut):
+         in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, heap pushes, pores expanded by the trapping searches)). Every array
     is used through a borrowed view (`granpore._numba.borrowed`): the helpers take many
@@ -443,10 +508,9 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     t_half, pu_ptr, pu_u = borrowed(t_half), borrowed(pu_ptr), borrowed(pu_u)
     uthroat, tunit, tface = borrowed(uthroat), borrowed(tunit), borrowed(tface)
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
-    ec_ptr, ec, ec_p, ec_t, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), \
-        borrowed(ec_t), borrowed(ec_k)
+    ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
     ed_ptr, ed, ed_o, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_o), borrowed(ed_k)
-    kc, kb = borrowed(kc), borrowed(kb)
+    kc_ts, ce_ts, kb = borrowed(kc_ts), borrowed(ce_ts), borrowed(kb)
     top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
     water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
         borrowed(connw)
@@ -458,12 +522,11 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     hk, hv, stash_k, stash_v = borrowed(hk), borrowed(hv), borrowed(stash_k), \
         borrowed(stash_v)
     lev_k, lev_s = borrowed(lev_k), borrowed(lev_s)
-    per_pore, per_seed = borrowed(per_pore), borrowed(per_seed)
+    per_pore, in_queue, seeds = borrowed(per_pore), borrowed(in_queue), borrowed(seeds)
     changed_t, touched, air_cut = borrowed(changed_t), borrowed(touched), borrowed(air_cut)
-    vis, grp, nxt, s_buf, changed_p, newly = per_pore[0], per_pore[1], per_pore[2], \
-        per_pore[3], per_pore[4], per_pore[5]
-    seeds, s_parent, s_head, s_tail, s_live = per_seed[0], per_seed[1], per_seed[2], \
-        per_seed[3], per_seed[4]
+    lvl, umark, vmark, res, wq, uq, bq, changed_p, newly = per_pore[0], per_pore[1], \
+        per_pore[2], per_pore[3], per_pore[4], per_pore[5], per_pore[6], per_pore[7], \
+        per_pore[8]
     m = water.size
     nt = tp.shape[0]
     for p in range(m):
@@ -475,16 +538,17 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     level = 0
     for t in range(nt):              # the start: every face with connected water behind it
         for s in range(2):
-            if connw[tp[t, 1 - s]]:
-                nh = _on_face_water(t, s, tp, t_open, bthr, tu2, tf2, uthroat, eid, wet,
-                                    filled, connw, water, trapped, top, kc, kb, use_b, use_c,
-                                    done_body, done_c, done_b, m, hk, hv, nh)
+            if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1]:
+                nh = _on_face_water(t, s, tp[t, s], tp, t_open, bthr, tu2, tf2, uthroat,
+                                    kc_ts, ce_ts, wet, filled, connw, water, trapped, top, kb,
+                                    use_b, use_c, done_body, done_c, done_b, m, hk, hv, nh)
     if use_d:                        # ... and every ring merger whose two rings exist
         for g in range(wet.size):
             if wet[g]:
                 nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level,
                                     level, wet, done_d, m, hk, hv, nh)
     n_pushes = nh
+    _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bq, wq, uq)
     nlev = 0
     s_vol = 0.0
     for p in range(m):
@@ -577,24 +641,25 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             # ---- push the candidates the change made available
             nh0 = nh
             if nnew == -2:
-                for side in range(2):
-                    nh = _on_face_water(t, side, tp, t_open, bthr, tu2, tf2, uthroat,
-                                                eid, wet, filled, connw, water, trapped, top,
-                                                kc, kb, use_b, use_c, done_body, done_c,
-                                                done_b, m, hk, hv, nh)
+                if tp[t, 0] != tp[t, 1]:
+                    for side in range(2):
+                        nh = _on_face_water(t, side, tp[t, side], tp, t_open, bthr, tu2, tf2,
+                                            uthroat, kc_ts, ce_ts, wet, filled, connw, water,
+                                            trapped, top, kb, use_b, use_c, done_body, done_c,
+                                            done_b, m, hk, hv, nh)
             else:
                 for i in range(nnew):
                     y0 = newly[i]
                     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
-                        nh = _on_face_water(pt_t[k], pt_s[k], tp, t_open, bthr, tu2, tf2,
-                                                    uthroat, eid, wet, filled, connw, water,
-                                                    trapped, top, kc, kb, use_b, use_c,
-                                                    done_body, done_c, done_b, m, hk, hv, nh)
+                        nh = _on_face_water(pt_t[k], pt_s[k], pt_y[k], tp, t_open, bthr, tu2,
+                                            tf2, uthroat, kc_ts, ce_ts, wet, filled, connw,
+                                            water, trapped, top, kb, use_b, use_c, done_body,
+                                            done_c, done_b, m, hk, hv, nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c:
-                    nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_t, ec_k, tp, t_open, filled,
-                                      connw, water, trapped, top, done_c, m, hk, hv, nh)
+                    nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw,
+                                      water, trapped, top, done_c, m, hk, hv, nh)
                 if use_d:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water,
                                         fill_level, level, wet, done_d, m, hk, hv, nh)
@@ -623,9 +688,9 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     ns += 1
         if ns:
             stamp += 1
-            n_expanded += _trap_search(seeds, ns, water, top, pt_ptr, pt_y, air_cut,
-                                       trapped, vis, grp, nxt, stamp, s_parent, s_head, s_tail,
-                                       s_live, s_buf, trap_level, level)
+            n_expanded += _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y,
+                                       air_cut, umark, vmark, res, in_queue, wq, uq, bq,
+                                       stamp, trap_level, level)
         lev_k[nlev] = kap
         lev_s[nlev] = s_vol
         nlev += 1

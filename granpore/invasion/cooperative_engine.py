@@ -92,9 +92,9 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     out = _call(cooperative_run, tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pt_y"],
                 tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"], geometry.unit_throat,
                 geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
-                geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_t"],
-                tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], geometry.kc,
-                geometry.kb, "b" in mech, "c" in mech, "d" in mech, water0,
+                geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
+                tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["kc_ts"], tab["ce_ts"],
+                geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
                 connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
                 network.pore_top, network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
@@ -158,11 +158,12 @@ def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
 def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     """The kernel's fixed tables of one network and geometry, built once and cached on the
     geometry: pore -> open throats (CSR, with the pore across, its side, and each throat's two
-    positions), pore -> units (CSR), each throat's unit and face on each side, and per global
-    edge the finite candidates its ring completes (CSR): (c) as u * 12 + f * 3 + corner (the
-    edge is the ring edge (FACES[f][corner], f) of unit u; with u's pore, face f's throat and
-    kc), (d) as t * 3 + corner of open throats (the edge is one of the two face edges at that
-    corner of throat t's face; with the other one and kd)."""
+    positions), pore -> units (CSR), each throat's unit and face on each side, the (c)
+    criteria by throat side (kc of the face's corners and their ring edges), and per global
+    edge the finite candidates its ring completes (CSR): (c) as (t * 2 + s) * 3 + corner (the
+    edge is the ring edge of that corner of throat t's face on side s; with the pore on that
+    side and kc), (d) as t * 3 + corner of open throats (the edge is one of the two face edges
+    at that corner of throat t's face; with the other one and kd)."""
     from ._coop_engine import EIDX, FACES
 
     cached = getattr(geometry, "_engine_tables", None)
@@ -185,16 +186,26 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["t_half"] = t_half
     out["pu_ptr"], out["pu_u"] = _csr(geometry.unit_pore, np.arange(geometry.unit_pore.size),
                                       m)
-    out["tu2"], out["tf2"] = _throat_sides(geometry, tp)
+    out["tu2"], out["tf2"] = tu2, tf2 = _throat_sides(geometry, tp)
+    out["any_b"] = bool(np.isfinite(geometry.kb).any())   # none at theta = 0
     ne = geometry.edge_kappa_max.size
-    u, f, mm = np.nonzero(np.isfinite(geometry.kc))
-    le = EIDX[FACES[f, mm], f]
-    out["ec_ptr"], order = _csr(geometry.edge_id[u, le], np.arange(u.size), ne)
-    u, f, mm = u[order], f[order], mm[order]
-    out["ec"] = np.ascontiguousarray(u * 12 + f * 3 + mm, np.int64)
-    out["ec_p"] = np.ascontiguousarray(geometry.unit_pore[u], np.int64)     # its pore
-    out["ec_t"] = np.ascontiguousarray(geometry.unit_throat[u, f], np.int64)  # face throat
-    out["ec_k"] = np.ascontiguousarray(geometry.kc[u, f, mm], np.float64)
+    # (c) by throat side: kc of the face's corners and their ring edges (the edge from the
+    # corner to the unit's vertex opposite the face)
+    kc_ts = np.full((nt, 2, 3), np.nan)
+    ce_ts = np.zeros((nt, 2, 3), np.int64)
+    for s in (0, 1):
+        ok = np.flatnonzero(tu2[:, s] >= 0)
+        u, f = tu2[ok, s], tf2[ok, s]
+        kc_ts[ok, s] = geometry.kc[u, f]
+        for mm in range(3):
+            ce_ts[ok, s, mm] = geometry.edge_id[u, EIDX[FACES[f, mm], f]]
+    out["kc_ts"], out["ce_ts"] = kc_ts, ce_ts
+    t, s, mm = np.nonzero(np.isfinite(kc_ts))
+    out["ec_ptr"], order = _csr(ce_ts[t, s, mm], np.arange(t.size), ne)
+    t, s, mm = t[order], s[order], mm[order]
+    out["ec"] = np.ascontiguousarray((t * 2 + s) * 3 + mm, np.int64)
+    out["ec_p"] = np.ascontiguousarray(tp[t, s], np.int64)                  # its pore
+    out["ec_k"] = np.ascontiguousarray(kc_ts[t, s, mm], np.float64)
     tu, tf = geometry.throat_unit, geometry.throat_face
     t = np.flatnonzero((tu >= 0) & (tf >= 0) & throat_open(network))
     keys, codes, other, kval = [], [], [], []
