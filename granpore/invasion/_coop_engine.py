@@ -6,12 +6,16 @@ geometry of the mechanisms is per unit), edges e (global ids of sphere pairs). k
 Pc / gamma [1/m]. A pore's candidates are the critical kappa of every enabled criterion whose
 preconditions hold (body through each water face; (c) meniscus-ring per face corner; (b) two
 menisci per edge); a throat's are its ring-merger corners (d). Preconditions only become true
-as water spreads, so each candidate enters the heap once, when the change that makes it
+as water spreads, so each candidate is offered once, when the change that makes it
 available happens (the pores and throats around the edges and faces that changed are
 re-examined); a popped entry is dropped when its pore is no longer air or is trapped, or its
-throat is filled or has water on a side (lazy invalidation, no decrease-key). A pore fills
-at its first valid entry, i.e. at its largest available candidate, and within a level by
-any candidate equal to the level (as today's engine does with its per-throat thresholds).
+throat is filled or has water on a side (lazy invalidation). The heap is indexed: it holds
+each pore and throat once, at its largest candidate offered so far (an offer above it
+raises it in place), so it pops exactly the entries a heap of every candidate would pop
+first, the others being invalid by then (a pore or throat, once invalid, stays so). A pore
+fills at its first valid entry, i.e. at its largest available candidate, and within a level
+by any candidate equal to the level (as today's engine does with its per-throat
+thresholds).
 
 Levels. The largest valid threshold p opens a level; every event at exactly p is applied,
 also those that become available during the level (closure at p); entries above p that
@@ -64,31 +68,26 @@ BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 
 
 @njit(cache=True, inline="always")
-def _heap_push(hk, hv, n, k, v):
-    """Push (key k, item v) on the binary min-heap (hk, hv), sized for every candidate
-    (each enters once); returns the new size."""
-    i = n
+def _sift_up(hk, hv, hi, hpos, i, k, v, it):
+    """Place (key k, value v, item it) at heap slot i or above it (min-heap on (k, v))."""
     while i > 0:
         p = (i - 1) >> 1
         if hk[p] < k or (hk[p] == k and hv[p] <= v):
             break
         hk[i] = hk[p]
         hv[i] = hv[p]
+        hi[i] = hi[p]
+        hpos[hi[i]] = i
         i = p
     hk[i] = k
     hv[i] = v
-    return n + 1
+    hi[i] = it
+    hpos[it] = i
 
 
 @njit(cache=True, inline="always")
-def _heap_pop(hk, hv, n):
-    """Remove the top (read hk[0], hv[0] first); return the new size."""
-    n -= 1
-    if n == 0:
-        return 0
-    k = hk[n]
-    v = hv[n]
-    i = 0
+def _sift_down(hk, hv, hi, hpos, n, i, k, v, it):
+    """Place (key k, value v, item it) at heap slot i or below it."""
     while True:
         c = 2 * i + 1
         if c >= n:
@@ -99,9 +98,51 @@ def _heap_pop(hk, hv, n):
             break
         hk[i] = hk[c]
         hv[i] = hv[c]
+        hi[i] = hi[c]
+        hpos[hi[i]] = i
         i = c
     hk[i] = k
     hv[i] = v
+    hi[i] = it
+    hpos[it] = i
+
+
+@njit(cache=True, inline="always")
+def _offer(hk, hv, hi, hpos, n, k, v, m):
+    """Offer candidate (key k, value v) to the indexed min-heap (hk, hv, hi; hpos: each
+    item's slot, -1 out; the last element of hpos counts the offers, that of hk holds the
+    key of the level being applied, NaN outside a level). Items: pore v % m for v < 3 m
+    (v = kind * m + pore), throat v - 3 m as item m + throat. An item in the heap keeps its
+    smallest (k, v), except at the level's own key: an entry there stays, and an offer there
+    replaces a better one (a candidate equal to the level fills in the level; a better one
+    could only fire at the next level), so the heap applies exactly what a heap of every
+    candidate would. Returns the new size."""
+    hpos[hpos.size - 1] += 1
+    it = v % m if v < 3 * m else v - 2 * m
+    i = hpos[it]
+    if i >= 0:
+        lev = hk[hk.size - 1]
+        if k == hk[i]:
+            if v < hv[i]:
+                _sift_up(hk, hv, hi, hpos, i, k, v, it)
+        elif k < hk[i]:
+            if hk[i] != lev:               # an entry at the level's key stays: it fills now
+                _sift_up(hk, hv, hi, hpos, i, k, v, it)
+        elif k == lev:
+            _sift_down(hk, hv, hi, hpos, n, i, k, v, it)
+        return n
+    _sift_up(hk, hv, hi, hpos, n, k, v, it)
+    return n + 1
+
+
+@njit(cache=True, inline="always")
+def _heap_pop(hk, hv, hi, hpos, n):
+    """Remove the top (read hk[0], hv[0] first); return the new size."""
+    hpos[hi[0]] = -1
+    n -= 1
+    if n == 0:
+        return 0
+    _sift_down(hk, hv, hi, hpos, n, 0, hk[n], hv[n], hi[n])
     return n
 
 
@@ -143,7 +184,7 @@ def _valid(x, m, water, trapped, filled, tp, fill_level, level):
 @njit(cache=True, inline="always")
 def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, wet, filled,
                    connw, water, trapped, top, kb, use_b, use_c, done_body, done_c, done_b, m,
-                   hk, hv, nh):
+                   hk, hv, hi, hpos, nh):
     """Throat t has just become a water face of its side-s pore p (the other side's water got
     connected, or t filled; t is no self-loop): push p's body candidate through t and the
     (c) and (b) candidates of the face ((c): kc_ts and the ring edges ce_ts of the face's
@@ -152,13 +193,13 @@ def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, w
         return nh
     if not done_body[t, s]:
         done_body[t, s] = True
-        nh = _heap_push(hk, hv, nh, -bthr[t, s], BODY * m + p)
+        nh = _offer(hk, hv, hi, hpos, nh, -bthr[t, s], BODY * m + p, m)
     if use_c:
         for mm in range(3):
             v = kc_ts[t, s, mm]
             if v == v and not done_c[t, s, mm] and wet[ce_ts[t, s, mm]]:
                 done_c[t, s, mm] = True
-                nh = _heap_push(hk, hv, nh, -v, KIND_C * m + p)
+                nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_C * m + p, m)
     if use_b:
         u, f = tu2[t, s], tf2[t, s]
         if u < 0 or f < 0:
@@ -170,13 +211,13 @@ def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, w
             if v == v and not done_b[u, e] and _face_water(u, g, p, uthroat, tp, t_open,
                                                            filled, connw):
                 done_b[u, e] = True
-                nh = _heap_push(hk, hv, nh, -v, KIND_B * m + p)
+                nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_B * m + p, m)
     return nh
 
 
 @njit(cache=True, inline="always")
 def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, trapped, top,
-                 done_c, m, hk, hv, nh):
+                 done_c, m, hk, hv, hi, hpos, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
     ec as (t * 2 + s) * 3 + corner: the corner of throat t's face on side s, finite kc only,
     with the pore on that side and kc) where that face already has water behind it."""
@@ -190,13 +231,13 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, tr
         mm = code % 3
         if not done_c[t, s, mm] and _throat_water(t, p, tp, t_open, filled, connw):
             done_c[t, s, mm] = True
-            nh = _heap_push(hk, hv, nh, -ec_k[k], KIND_C * m + p)
+            nh = _offer(hk, hv, hi, hpos, nh, -ec_k[k], KIND_C * m + p, m)
     return nh
 
 
 @njit(cache=True, inline="always")
 def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, level, wet,
-                   done_d, m, hk, hv, nh):
+                   done_d, m, hk, hv, hi, hpos, nh):
     """Edge g has just got a ring: push the ring-merger corners it may complete (listed in
     ed as t * 3 + corner, open throats and finite kd only, with the corner's other face edge
     and kd) and not in the heap yet: both face edges at the corner wet, both pores air at the
@@ -209,7 +250,7 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, lev
         if _air_at_start(tp[t, 0], water, fill_level, level) \
                 and _air_at_start(tp[t, 1], water, fill_level, level):
             done_d[t, mm] = True
-            nh = _heap_push(hk, hv, nh, -ed_k[k], 3 * m + t)
+            nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
     return nh
 
 
@@ -466,8 +507,12 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     if use_d:
         cap += 3 * nt
     ns_cap = 4 * nt + 2
-    hk = np.empty(cap, np.float64)
-    hv = np.empty(cap, np.int64)
+    hk = np.empty(m + nt + 1, np.float64)      # the heap holds each pore and throat once;
+    hk[m + nt] = np.nan                        # the last: the key of the current level
+    hv = np.empty(m + nt, np.int64)
+    hi = np.empty(m + nt, np.int64)
+    hpos = np.full(m + nt + 1, -1, np.int64)   # each item's slot; the last: offers counted
+    hpos[m + nt] = 0
     stash_k = np.empty(cap, np.float64)
     stash_v = np.empty(cap, np.int64)
     lev_k = np.empty(m + nt + 1, np.float64)
@@ -485,7 +530,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb,
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
-        done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
+        done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
+        per_pore,
         in_queue, seeds, changed_t, touched, air_cut)
     return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
             fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
@@ -496,7 +542,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
          tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb,
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
-         done_body, done_c, done_b, done_d, hk, hv, stash_k, stash_v, lev_k, lev_s, per_pore,
+         done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
+        per_pore,
          in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, heap pushes, pores expanded by the trapping searches)). Every array
@@ -519,8 +566,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     pore_kind, throat_level = borrowed(pore_kind), borrowed(throat_level)
     done_body, done_c, done_b, done_d = borrowed(done_body), borrowed(done_c), \
         borrowed(done_b), borrowed(done_d)
-    hk, hv, stash_k, stash_v = borrowed(hk), borrowed(hv), borrowed(stash_k), \
-        borrowed(stash_v)
+    hk, hv, hi, hpos = borrowed(hk), borrowed(hv), borrowed(hi), borrowed(hpos)
+    stash_k, stash_v = borrowed(stash_k), borrowed(stash_v)
     lev_k, lev_s = borrowed(lev_k), borrowed(lev_s)
     per_pore, in_queue, seeds = borrowed(per_pore), borrowed(in_queue), borrowed(seeds)
     changed_t, touched, air_cut = borrowed(changed_t), borrowed(touched), borrowed(air_cut)
@@ -541,13 +588,14 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1]:
                 nh = _on_face_water(t, s, tp[t, s], tp, t_open, bthr, tu2, tf2, uthroat,
                                     kc_ts, ce_ts, wet, filled, connw, water, trapped, top, kb,
-                                    use_b, use_c, done_body, done_c, done_b, m, hk, hv, nh)
+                                    use_b, use_c, done_body, done_c, done_b, m, hk, hv, hi,
+                                    hpos, nh)
     if use_d:                        # ... and every ring merger whose two rings exist
         for g in range(wet.size):
             if wet[g]:
                 nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level,
-                                    level, wet, done_d, m, hk, hv, nh)
-    n_pushes = nh
+                                    level, wet, done_d, m, hk, hv, hi, hpos, nh)
+    n_restash = 0
     _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bq, wq, uq)
     nlev = 0
     s_vol = 0.0
@@ -559,12 +607,13 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     while nh > 0:
         k0 = hk[0]
         v0 = hv[0]
-        nh = _heap_pop(hk, hv, nh)
+        nh = _heap_pop(hk, hv, hi, hpos, nh)
         if not _valid(v0, m, water, trapped, filled, tp, fill_level, level):
             continue
         kap = -k0
         if not (kap > 0):
             break
+        hk[hk.size - 1] = k0
         # ---- one level at kappa = kap: every event at exactly kap, also those that
         # become available during the level; those above kap wait for the next level
         ncp = 0
@@ -581,7 +630,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                 pend_v = hv[0]
                 if -pend_k < kap:
                     break
-                nh = _heap_pop(hk, hv, nh)
+                nh = _heap_pop(hk, hv, hi, hpos, nh)
                 if -pend_k > kap:                      # above the level: next level
                     stash_k[nst] = pend_k
                     stash_v[nst] = pend_v
@@ -639,14 +688,13 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                         touched[nw] = g
                         nw += 1
             # ---- push the candidates the change made available
-            nh0 = nh
             if nnew == -2:
                 if tp[t, 0] != tp[t, 1]:
                     for side in range(2):
                         nh = _on_face_water(t, side, tp[t, side], tp, t_open, bthr, tu2, tf2,
                                             uthroat, kc_ts, ce_ts, wet, filled, connw, water,
                                             trapped, top, kb, use_b, use_c, done_body, done_c,
-                                            done_b, m, hk, hv, nh)
+                                            done_b, m, hk, hv, hi, hpos, nh)
             else:
                 for i in range(nnew):
                     y0 = newly[i]
@@ -654,18 +702,19 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                         nh = _on_face_water(pt_t[k], pt_s[k], pt_y[k], tp, t_open, bthr, tu2,
                                             tf2, uthroat, kc_ts, ce_ts, wet, filled, connw,
                                             water, trapped, top, kb, use_b, use_c, done_body,
-                                            done_c, done_b, m, hk, hv, nh)
+                                            done_c, done_b, m, hk, hv, hi, hpos, nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c:
                     nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw,
-                                      water, trapped, top, done_c, m, hk, hv, nh)
+                                      water, trapped, top, done_c, m, hk, hv, hi, hpos, nh)
                 if use_d:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water,
-                                        fill_level, level, wet, done_d, m, hk, hv, nh)
-            n_pushes += nh - nh0
+                                        fill_level, level, wet, done_d, m, hk, hv, hi, hpos, nh)
+        hk[hk.size - 1] = np.nan
+        n_restash += nst
         for i in range(nst):
-            nh = _heap_push(hk, hv, nh, stash_k[i], stash_v[i])
+            nh = _offer(hk, hv, hi, hpos, nh, stash_k[i], stash_v[i], m)
         # ---- trapping after the level
         ns = 0
         for i in range(ncp + nct):
@@ -695,4 +744,4 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
         lev_s[nlev] = s_vol
         nlev += 1
         level += 1
-    return nlev, n_pushes, n_expanded
+    return nlev, hpos[hpos.size - 1] - n_restash, n_expanded
