@@ -11,7 +11,9 @@ today's imbibition (primary, and main after primary drainage; exact event curves
 cooperative engine on the same start states per mechanism set, unmerged and merged
 (overlap:1). Every timed call follows a warm-up call (numba kernels compiled or loaded).
 Ratios: engine / today's imbibition (the issue's target: within 2x), geometry / build.
-The best of --repeat runs is reported.
+The engine rows of one network and process are timed in rounds (today's, c, d, all, then
+again), and the best of --repeat rounds is reported: a slow spell of the machine hits them
+alike.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=4000)
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=9)
     a = ap.parse_args()
     n = 300 if a.quick else a.n
     small = random_packing(60, porosity=0.40, mean_radius=1e-4, seed=2)
@@ -67,16 +69,31 @@ def main() -> None:
     for label, nw, g in (("unit", net, geo), ("merged", merged, geo_m)):
         dr = drainage(nw)
         for proc, init in (("primary", None), ("main", dr)):
-            base, t_base = best(lambda nw=nw, init=init: imbibition(nw, initial=init),
-                                a.repeat)
-            print(f"{label:9s} {proc:9s} {'today':10s} {t_base:9.4f} {1.0:8.2f} "
-                  f"{base.s_max:7.3f}")
+            runs = {"today": lambda nw=nw, init=init: imbibition(nw, initial=init)}
             for mech in ("c", "d", "all"):
-                c, t = best(lambda nw=nw, init=init, g=g, mech=mech: imbibition(
-                    nw, initial=init, cooperative=mech, geometry=g), a.repeat)
-                print(f"{label:9s} {proc:9s} {mech:10s} {t:9.4f} {t / t_base:8.2f} "
-                      f"{c.s_max:7.3f} {c.stats['snap_off']:8d} {c.stats['filled_by_c']:6d}")
+                runs[mech] = lambda nw=nw, init=init, g=g, mech=mech: imbibition(
+                    nw, initial=init, cooperative=mech, geometry=g)
+            t, out = rounds(runs, a.repeat)
+            print(f"{label:9s} {proc:9s} {'today':10s} {t['today']:9.4f} {1.0:8.2f} "
+                  f"{out['today'].s_max:7.3f}")
+            for mech in ("c", "d", "all"):
+                c = out[mech]
+                print(f"{label:9s} {proc:9s} {mech:10s} {t[mech]:9.4f} "
+                      f"{t[mech] / t['today']:8.2f} {c.s_max:7.3f} {c.stats['snap_off']:8d} "
+                      f"{c.stats['filled_by_c']:6d}")
 
+
+def rounds(runs: dict, repeat: int):
+    """Best wall time [s] of each run over `repeat` rounds, every round timing each run once
+    in turn (so that a slow spell of the machine hits them all alike), and each's result."""
+    t = dict.fromkeys(runs, np.inf)
+    out = {}
+    for _ in range(repeat):
+        for name, fun in runs.items():
+            t0 = time.perf_counter()
+            out[name] = fun()
+            t[name] = min(t[name], time.perf_counter() - t0)
+    return t, out
 
 if __name__ == "__main__":
     main()
