@@ -546,7 +546,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
         per_pore,
          in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
-    (number of levels, heap pushes, pores expanded by the trapping searches)). Every array
+    (number of levels, candidates offered, pores examined by the trapping)). Every array
     is used through a borrowed view (`granpore._numba.borrowed`): the helpers take many
     arrays, and counting their references cost more than the events themselves."""
     tp, t_open, bthr = borrowed(tp), borrowed(t_open), borrowed(bthr)

@@ -141,20 +141,21 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
 * Trapping, forward. The reverse-time union-find of today's engine is exact only because a
   trapped defender changes nobody's threshold; with cooperation a unit that would have
   filled puts rings on its edges and water on its faces, so the run must know trapping when
-  each event happens. After every level an interleaved breadth-first search from the air
-  neighbours of what changed finds the air pieces cut off from the top reservoir (every
-  piece holds a seed, so the search stops when one unresolved piece is left; its cost is
-  the trapped pieces plus a few local steps per level). A trapped piece stays trapped.
+  each event happens. Every air pore linked to the top keeps a support level (a neighbour
+  of lower level, down to a top pore); after every level only the pores whose support the
+  changes took are checked, and those left unsupported are searched through: a piece that
+  meets a supported pore is relinked, one that does not is cut off from the top reservoir
+  (`_coop_engine`). A trapped piece stays trapped.
 * Exactness is checked against the naive oracle `cooperative_reference` (every threshold
   and both phases' clusters recomputed after every round) on random networks, unit and
   merged, periodic and walled, primary and main imbibition, with every mechanism on and at
   theta = 0 and 30 degrees: the same points, phases and trapped masks.
 * Every switch off dispatches to today's engine, so the curves are today's bit for bit;
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
-* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry about 12 network builds
-  (once per network and angle; a merged network reuses its unit network's); the engine 9-36
-  times today's imbibition (the forward trapping search per level and the candidate
-  pushes), not within the 2x that was the aim.
+* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry 7-9 network builds (once
+  per network and angle; a merged network reuses its unit network's); the engine 1.5-1.9
+  times today's main imbibition with (c), 2.4-3.3 times with (d) or all, 3.2-7.7 times its
+  primary imbibition (the ring candidate lists and the heap); the aim was 2x.
 
 References
 ----------
