@@ -496,9 +496,10 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     done_c = np.zeros(kc_ts.shape, np.bool_)
     done_b = np.zeros(kb.shape, np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
-    # fixed capacities (no buffer grows in the loop): every candidate enters the heap once
-    # and the stash holds popped entries only; a level's trap seeds are at most two per
-    # throat side; every level fills a pore or a throat
+    # fixed capacities (no buffer grows in the loop): the heap holds each pore and throat
+    # once; the stash holds entries popped in one level, at most one per candidate offered
+    # (each is offered once); a level's trap seeds are at most two per throat side; every
+    # level fills a pore or a throat
     cap = 2 * nt + 1
     if use_c:
         cap += kc_ts.size
