@@ -12,10 +12,13 @@ re-examined); a popped entry is dropped when its pore is no longer air or is tra
 throat is filled or has water on a side (lazy invalidation). The heap is indexed: it holds
 each pore and throat once, at its largest candidate offered so far (an offer above it
 raises it in place), so it pops exactly the entries a heap of every candidate would pop
-first, the others being invalid by then (a pore or throat, once invalid, stays so). A pore
-fills at its first valid entry, i.e. at its largest available candidate, and within a level
-by any candidate equal to the level (as today's engine does with its per-throat
-thresholds).
+first, the others being invalid by then (a pore or throat, once invalid, stays so). The
+ring-merger corners (d), whose kd are fixed, are not offered: the loop sweeps them in falling
+kd beside the heap (a level opens at the larger of the two), and only a corner that becomes
+available after the sweep has passed it goes to the heap, where it fires at once as any
+late candidate does. A pore fills at its first valid entry, i.e. at its largest available
+candidate, and within a level by any candidate equal to the level (as today's engine does
+with its per-throat thresholds).
 
 Levels. The largest valid threshold p opens a level; every event at exactly p is applied,
 also those that become available during the level (closure at p); entries above p that
@@ -237,11 +240,12 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, tr
 
 @njit(cache=True, inline="always")
 def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, level, wet,
-                   done_d, m, hk, hv, hi, hpos, nh):
-    """Edge g has just got a ring: push the ring-merger corners it may complete (listed in
+                   done_d, drank, dptr, m, hk, hv, hi, hpos, nh):
+    """Edge g has just got a ring: mark the ring-merger corners it makes available (listed in
     ed as t * 3 + corner, open throats and finite kd only, with the corner's other face edge
-    and kd) and not in the heap yet: both face edges at the corner wet, both pores air at the
-    level's start, the throat not filled (item 3 m + t)."""
+    and kd): both face edges at the corner wet, both pores air at the level's start, the
+    throat not filled. The sweep in falling kd finds them; one it has passed (rank drank
+    below dptr) is offered to the heap instead (item 3 m + t)."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
         t = ed[k] // 3
         mm = ed[k] % 3
@@ -250,7 +254,8 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, lev
         if _air_at_start(tp[t, 0], water, fill_level, level) \
                 and _air_at_start(tp[t, 1], water, fill_level, level):
             done_d[t, mm] = True
-            nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
+            if drank[t, mm] < dptr:              # the sweep has passed it: the heap
+                nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
     return nh
 
 
@@ -471,7 +476,8 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb, use_b, use_c, use_d, water0, connw0,
+                    ed_ptr, ed, ed_o, ed_k, dsk, dst, dsm, drank, kc_ts, ce_ts, kb, use_b, use_c,
+                    use_d, water0, connw0,
                     trapped0, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
@@ -528,7 +534,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
         tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb,
+        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, dsk, dst, dsm,
+        drank, kc_ts, ce_ts, kb,
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
         done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
@@ -540,7 +547,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
 
 @njit(cache=True)
 def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, kc_ts, ce_ts, kb,
+         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, dsk, dst, dsm,
+         drank, kc_ts, ce_ts, kb,
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
          done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
@@ -558,6 +566,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
     ed_ptr, ed, ed_o, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_o), borrowed(ed_k)
+    dsk, dst, dsm, drank = borrowed(dsk), borrowed(dst), borrowed(dsm), borrowed(drank)
     kc_ts, ce_ts, kb = borrowed(kc_ts), borrowed(ce_ts), borrowed(kb)
     top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
     water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
@@ -584,6 +593,9 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     wet[eid[pu_u[k], e]] = True
     nh = 0
     level = 0
+    nd = dsk.size
+    dptr = 0              # the ring-merger corners in falling kd (dsk): those before dptr
+    #                       have been passed (one that becomes available later: the heap)
     for t in range(nt):              # the start: every face with connected water behind it
         for s in range(2):
             if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1]:
@@ -595,7 +607,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
         for g in range(wet.size):
             if wet[g]:
                 nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level,
-                                    level, wet, done_d, m, hk, hv, hi, hpos, nh)
+                                    level, wet, done_d, drank, dptr, m, hk, hv, hi, hpos, nh)
     n_restash = 0
     _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bq, wq, uq)
     nlev = 0
@@ -605,40 +617,46 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             s_vol += vol[p]
     stamp = 0
     n_expanded = 0
-    while nh > 0:
-        k0 = hk[0]
-        v0 = hv[0]
-        nh = _heap_pop(hk, hv, hi, hpos, nh)
-        if not _valid(v0, m, water, trapped, filled, tp, fill_level, level):
-            continue
-        kap = -k0
+    while True:
+        while nh > 0 and not _valid(hv[0], m, water, trapped, filled, tp, fill_level, level):
+            nh = _heap_pop(hk, hv, hi, hpos, nh)
+        kh = -hk[0] if nh > 0 else -np.inf
+        ks = -np.inf
+        while dptr < nd and dsk[dptr] >= kh:
+            t = dst[dptr]
+            if done_d[t, dsm[dptr]] and _valid(3 * m + t, m, water, trapped, filled, tp,
+                                               fill_level, level):
+                ks = dsk[dptr]
+                break
+            dptr += 1
+        kap = max(kh, ks)
         if not (kap > 0):
             break
-        hk[hk.size - 1] = k0
+        hk[hk.size - 1] = -kap
         # ---- one level at kappa = kap: every event at exactly kap, also those that
         # become available during the level; those above kap wait for the next level
         ncp = 0
         nct = 0
         nst = 0
-        pend_k = k0
-        pend_v = v0
-        have = True
         while True:
-            if not have:
-                if nh == 0:
-                    break
+            if nh > 0 and -hk[0] >= kap:
                 pend_k = hk[0]
-                pend_v = hv[0]
-                if -pend_k < kap:
-                    break
+                x = hv[0]
                 nh = _heap_pop(hk, hv, hi, hpos, nh)
                 if -pend_k > kap:                      # above the level: next level
                     stash_k[nst] = pend_k
-                    stash_v[nst] = pend_v
+                    stash_v[nst] = x
                     nst += 1
                     continue
-            have = False
-            x = pend_v
+            elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
+                t = dst[dptr]
+                mm = dsm[dptr]
+                dptr += 1
+                if not done_d[t, mm]:
+                    continue
+                x = 3 * m + t
+            else:
+                break
             if not _valid(x, m, water, trapped, filled, tp, fill_level, level):
                 continue
             nnew = 0
@@ -711,7 +729,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                                       water, trapped, top, done_c, m, hk, hv, hi, hpos, nh)
                 if use_d:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water,
-                                        fill_level, level, wet, done_d, m, hk, hv, hi, hpos, nh)
+                                        fill_level, level, wet, done_d, drank, dptr, m, hk,
+                                        hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
         n_restash += nst
         for i in range(nst):

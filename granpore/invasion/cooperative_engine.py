@@ -93,7 +93,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"], geometry.unit_throat,
                 geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
                 geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
-                tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["kc_ts"], tab["ce_ts"],
+                tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["dsk"], tab["dst"],
+                tab["dsm"], tab["drank"], tab["kc_ts"], tab["ce_ts"],
                 geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
                 connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
                 network.pore_top, network.pore_volume, intl)
@@ -225,5 +226,15 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], np.int64)
     out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], np.int64)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
+    # every ring-merger corner in falling kd (the kernel sweeps them; rank: its position)
+    code = np.concatenate(codes[::2]).astype(np.int64)          # each corner once
+    kd = np.concatenate(kval[::2]).astype(np.float64)
+    order = np.argsort(-kd, kind="stable")
+    out["dsk"] = np.ascontiguousarray(kd[order])
+    out["dst"] = np.ascontiguousarray(code[order] // 3)
+    out["dsm"] = np.ascontiguousarray(code[order] % 3)
+    drank = np.full((nt, 3), np.iinfo(np.int64).max, np.int64)
+    drank[out["dst"], out["dsm"]] = np.arange(order.size)
+    out["drank"] = drank
     geometry._engine_tables = out
     return out
