@@ -153,9 +153,10 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
 * Every switch off dispatches to today's engine, so the curves are today's bit for bit;
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
 * Cost (benchmarks/cooperative.py, 4000 spheres): the geometry 7-9 network builds (once
-  per network and angle; a merged network reuses its unit network's); the engine 1.5-1.9
-  times today's main imbibition with (c), 2.4-3.3 times with (d) or all, 3.2-7.7 times its
-  primary imbibition (the ring candidate lists and the heap); the aim was 2x.
+  per network and angle; a merged network reuses its unit network's); the engine 1.7-1.9
+  times today's main imbibition with (c), 2.4-2.8 times with (d) or all, 3.1-6.1 times its
+  primary imbibition (the ring candidate lists, the heap, the support checks); the aim was
+  2x.
 
 References
 ----------
