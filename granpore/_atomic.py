@@ -35,6 +35,16 @@ def _umask() -> int:
     return mask
 
 
+def write_npz(path: str | os.PathLike, **arrays) -> Path:
+    """Write `arrays` to a compressed .npz at `path` atomically (`atomic_path`)."""
+    import numpy as np
+
+    path = Path(path)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    return path
+
+
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Write `text` to `path` atomically (`atomic_path`)."""
     with atomic_path(path) as tmp:

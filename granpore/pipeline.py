@@ -275,12 +275,12 @@ def get_merged(scene: Scene, packing, network, cache: StageCache):
 def needs_geometry(scene: Scene) -> bool:
     """Whether the scene's invasion needs the cooperative sphere geometry: a cooperative
     mechanism with an imbibition among its processes, or ring water."""
+    from .invasion.process import needs_cooperative_geometry
     from .scene import cooperative_mechanisms
 
-    procs = _expanded(scene.invasion["processes"])
-    ring = scene.invasion.get("ring_water", False)
-    return bool(cooperative_mechanisms(scene) or ring) and (
-        ring or any(p.endswith("imbibition") for p in procs))
+    return needs_cooperative_geometry(cooperative_mechanisms(scene),
+                                      scene.invasion.get("ring_water", False),
+                                      _expanded(scene.invasion["processes"]))
 
 
 def geometry_key(scene: Scene, cache: StageCache) -> str:

@@ -539,8 +539,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
         done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
-        per_pore,
-        in_queue, seeds, changed_t, touched, air_cut)
+        per_pore, in_queue, seeds, changed_t, touched, air_cut)
     return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
             fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
 
@@ -552,8 +551,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
          done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
-        per_pore,
-         in_queue, seeds, changed_t, touched, air_cut):
+         per_pore, in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, candidates offered, pores examined by the trapping)). Every array
     is used through a borrowed view (`granpore._numba.borrowed`): the helpers take many

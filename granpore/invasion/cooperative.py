@@ -295,18 +295,14 @@ class CooperativeGeometry:
         not stored (recomputed when ring water asks for them)."""
         import json
 
-        from .._atomic import atomic_path
+        from .._atomic import write_npz
 
-        path = Path(path)
         arrays = {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}
         arrays["meta_json"] = np.array(json.dumps({
             "theta_deg": self.theta_deg, "mechanisms": list(self.mechanisms),
             "n_pores": self.n_pores, "n_throats": self.n_throats,
             "timings": self.timings, "layout": 1}))
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-        return path
+        return write_npz(path, **arrays)
 
     @classmethod
     def load(cls, path) -> "CooperativeGeometry":

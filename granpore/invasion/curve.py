@@ -205,17 +205,14 @@ class Curve(CurveEnds):
         """Save every field to one .npz (arrays as arrays, the rest as JSON text)."""
         import json
 
-        from .._atomic import _default, atomic_path
+        from .._atomic import _default, write_npz
 
         arrays, scalars = {}, {}
         for f in fields(self):
             v = getattr(self, f.name)
             (arrays if isinstance(v, np.ndarray) else scalars)[f.name] = v
         arrays["_scalars_json"] = np.array(json.dumps(scalars, default=_default))
-        path = Path(path)
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        return path
+        return write_npz(path, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike, network=None) -> Curve:

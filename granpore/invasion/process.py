@@ -226,6 +226,13 @@ def step_levels(curve: Curve, n: int) -> np.ndarray:
     return lv if curve.direction == "drainage" else lv[::-1].copy()
 
 
+def needs_cooperative_geometry(mech, ring_water: bool, processes: Iterable[str]) -> bool:
+    """Whether running `processes` (their parents included) needs the cooperative sphere
+    geometry: ring water, or a cooperative mechanism with an imbibition among them."""
+    return bool(ring_water) or (bool(mech) and any(p.endswith("imbibition")
+                                                   for p in processes))
+
+
 def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: float = 0.072,
                   preset: str | Convention = "paper", pc_steps=None, protocol: str = "event",
                   include_parents: bool = False, sweeps=None,
@@ -276,8 +283,8 @@ def run_processes(network: PoreNetwork, processes: Iterable[str], *, gamma: floa
     if ring_water and protocol != "event":
         raise ValueError(f"ring_water: with protocol {protocol!r}: ring water is counted on "
                          "the exact event curves only")
-    if (mech or ring_water) and geometry is None and packing is not None and (
-            ring_water or need & {"primary_imbibition", "main_imbibition"}):
+    if geometry is None and packing is not None and needs_cooperative_geometry(
+            mech, ring_water, need):
         geometry = cooperative_geometry(network, packing, mechanisms=mech,
                                         advancing_angle_deg=conv.advancing_angle_deg)
     kw = dict(gamma=gamma, preset=conv)

@@ -220,16 +220,12 @@ class PoreNetwork:
         """Save as .npz (array names as the attributes; metadata as JSON text)."""
         import json
 
-        from .._atomic import _default, atomic_path
+        from .._atomic import _default, write_npz
 
-        path = Path(path)
         arrays = {f.name: getattr(self, f.name) for f in fields(self)
                   if f.name != "metadata" and getattr(self, f.name) is not None}
         arrays["metadata_json"] = np.array(json.dumps(self.metadata, default=_default))
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-        return path
+        return write_npz(path, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PoreNetwork:
