@@ -16,13 +16,15 @@ from .conventions import Convention, directed_thresholds, throat_open
 from .cooperative import CooperativeGeometry, mechanisms_label
 from .curve import Curve, State
 
+IDX = np.int32          # the kernel's index type: half the memory traffic of int64
+
 
 def _csr(keys: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """CSR (indptr (n+1,), values grouped by key, stable) of pairs key -> value."""
     order = np.argsort(keys, kind="stable")
-    indptr = np.zeros(n + 1, np.int64)
+    indptr = np.zeros(n + 1, IDX)
     np.cumsum(np.bincount(keys, minlength=n), out=indptr[1:])
-    return indptr, np.ascontiguousarray(values[order], np.int64)
+    return indptr, np.ascontiguousarray(values[order], IDX)
 
 
 def drainage_curvature(initial, gamma: float) -> float | None:
@@ -89,10 +91,10 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     # the start: water linked to the bottom reservoir, air cut off from the top one
     _, connw0, air_linked = labels(topo, t_open[topo.throat], water0, network.pore_bottom,
                                    network.pore_top)
-    out = _call(cooperative_run, tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"], tab["pt_y"],
-                tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"], geometry.unit_throat,
-                geometry.throat_unit, geometry.throat_face, tab["tu2"], tab["tf2"],
-                geometry.edge_id, tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
+    out = _call(cooperative_run, tab["tp"], t_open, bthr, tab["pt_ptr"], tab["pt_t"],
+                tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"],
+                tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
+                tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["dsk"], tab["dst"],
                 tab["dsm"], tab["drank"], tab["kc_ts"], tab["ce_ts"],
                 geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
@@ -100,6 +102,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 network.pore_top, network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
+    fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
     m = network.n_pores
     vint = float(network.pore_volume[intl].sum())
     run = np.minimum.accumulate(np.concatenate(
@@ -171,23 +174,32 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     if cached is not None:
         return cached
     m, nt = network.n_pores, network.n_throats
+    big = np.iinfo(IDX).max
+    if max(3 * m + nt, 6 * nt, 6 * geometry.unit_pore.size) >= big:
+        raise ValueError(f"network: {m} pores and {nt} throats; the cooperative engine's "
+                         f"32-bit indices allow 3 x pores + throats, 6 x throats and 6 x units "
+                         f"below {big}")
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
-    out = {}
+    out = {"tp": np.ascontiguousarray(tp, IDX)}
+    for key, a in (("uthroat", geometry.unit_throat), ("tunit", geometry.throat_unit),
+                   ("tface", geometry.throat_face), ("eid", geometry.edge_id)):
+        out[key] = np.ascontiguousarray(a, IDX)
     # pore -> open throats to another pore (closed throats and self-loops never link a
     # phase): the throat, the pore across it and that pore's side of the throat
     ot = np.flatnonzero(throat_open(network) & (tp[:, 0] != tp[:, 1]))
     out["pt_ptr"], order = _csr(tp[ot].ravel(), np.arange(2 * ot.size), m)
-    out["pt_t"] = np.ascontiguousarray(np.repeat(ot, 2)[order])
-    out["pt_y"] = np.ascontiguousarray(tp[ot][:, ::-1].ravel()[order])
-    out["pt_s"] = np.ascontiguousarray(np.tile([1, 0], ot.size)[order], np.int64)
-    t_half = np.full((nt, 2), -1, np.int64)          # each throat's two CSR positions
+    out["pt_t"] = np.ascontiguousarray(np.repeat(ot, 2)[order], IDX)
+    out["pt_y"] = np.ascontiguousarray(tp[ot][:, ::-1].ravel()[order], IDX)
+    out["pt_s"] = np.ascontiguousarray(np.tile([1, 0], ot.size)[order], IDX)
+    t_half = np.full((nt, 2), -1, IDX)               # each throat's two CSR positions
     pos = np.empty(2 * ot.size, np.int64)
     pos[order] = np.arange(2 * ot.size)
     t_half[ot] = pos.reshape(-1, 2)
     out["t_half"] = t_half
     out["pu_ptr"], out["pu_u"] = _csr(geometry.unit_pore, np.arange(geometry.unit_pore.size),
                                       m)
-    out["tu2"], out["tf2"] = tu2, tf2 = _throat_sides(geometry, tp)
+    tu2, tf2 = _throat_sides(geometry, tp)
+    out["tu2"], out["tf2"] = tu2.astype(IDX), tf2.astype(IDX)
     out["any_b"] = bool(np.isfinite(geometry.kb).any())   # none at theta = 0
     ne = geometry.edge_kappa_max.size
     # (c) by throat side: kc of the face's corners and their ring edges (the edge from the
@@ -200,12 +212,12 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
         kc_ts[ok, s] = geometry.kc[u, f]
         for mm in range(3):
             ce_ts[ok, s, mm] = geometry.edge_id[u, EIDX[FACES[f, mm], f]]
-    out["kc_ts"], out["ce_ts"] = kc_ts, ce_ts
+    out["kc_ts"], out["ce_ts"] = kc_ts, ce_ts.astype(IDX)
     t, s, mm = np.nonzero(np.isfinite(kc_ts))
     out["ec_ptr"], order = _csr(ce_ts[t, s, mm], np.arange(t.size), ne)
     t, s, mm = t[order], s[order], mm[order]
-    out["ec"] = np.ascontiguousarray((t * 2 + s) * 3 + mm, np.int64)
-    out["ec_p"] = np.ascontiguousarray(tp[t, s], np.int64)                  # its pore
+    out["ec"] = np.ascontiguousarray((t * 2 + s) * 3 + mm, IDX)
+    out["ec_p"] = np.ascontiguousarray(tp[t, s], IDX)                       # its pore
     out["ec_k"] = np.ascontiguousarray(kc_ts[t, s, mm], np.float64)
     tu, tf = geometry.throat_unit, geometry.throat_face
     t = np.flatnonzero((tu >= 0) & (tf >= 0) & throat_open(network))
@@ -223,17 +235,17 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
             kval.append(geometry.kd[tu[tt], tf[tt], k])
     out["ed_ptr"], order = _csr(np.concatenate(keys).astype(np.int64),
                                 np.arange(sum(k.size for k in keys)), ne)
-    out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], np.int64)
-    out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], np.int64)
+    out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], IDX)
+    out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], IDX)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
     # every ring-merger corner in falling kd (the kernel sweeps them; rank: its position)
     code = np.concatenate(codes[::2]).astype(np.int64)          # each corner once
     kd = np.concatenate(kval[::2]).astype(np.float64)
     order = np.argsort(-kd, kind="stable")
     out["dsk"] = np.ascontiguousarray(kd[order])
-    out["dst"] = np.ascontiguousarray(code[order] // 3)
-    out["dsm"] = np.ascontiguousarray(code[order] % 3)
-    drank = np.full((nt, 3), np.iinfo(np.int64).max, np.int64)
+    out["dst"] = np.ascontiguousarray(code[order] // 3, IDX)
+    out["dsm"] = np.ascontiguousarray(code[order] % 3, IDX)
+    drank = np.full((nt, 3), np.iinfo(IDX).max, IDX)
     drank[out["dst"], out["dsm"]] = np.arange(order.size)
     out["drank"] = drank
     geometry._engine_tables = out
