@@ -14,11 +14,12 @@ each pore and throat once, at its largest candidate offered so far (an offer abo
 raises it in place), so it pops exactly the entries a heap of every candidate would pop
 first, the others being invalid by then (a pore or throat, once invalid, stays so). The
 ring-merger corners (d), whose kd are fixed, are not offered: the loop sweeps them in falling
-kd beside the heap (a level opens at the larger of the two), and only a corner that becomes
-available after the sweep has passed it goes to the heap, where it fires at once as any
-late candidate does. A pore fills at its first valid entry, i.e. at its largest available
-candidate, and within a level by any candidate equal to the level (as today's engine does
-with its per-throat thresholds).
+kd beside the heap (a level opens at the larger of the two), testing each corner itself when
+it reaches it, and only a corner that becomes available after the sweep has passed it goes
+to the heap, where it fires at once as any late candidate does (each edge lists its corners
+in sweep order, so a new ring reads only the passed ones). A pore fills at its first valid
+entry, i.e. at its largest available candidate, and within a level by any candidate equal
+to the level (as today's engine does with its per-throat thresholds).
 
 Levels. The largest valid threshold p opens a level; every event at exactly p is applied,
 also those that become available during the level (closure at p); entries above p that
@@ -241,23 +242,25 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, tr
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level, level, wet,
-                   done_d, drank, dptr, m, hk, hv, hi, hpos, nh):
-    """Edge g has just got a ring: mark the ring-merger corners it makes available (listed in
-    ed as t * 3 + corner, open throats and finite kd only, with the corner's other face edge
-    and kd): both face edges at the corner wet, both pores air at the level's start, the
-    throat not filled. The sweep in falling kd finds them; one it has passed (rank drank
-    below dptr) is offered to the heap instead (item 3 m + t)."""
+def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water, fill_level, level,
+                   wet, done_d, dptr, m, hk, hv, hi, hpos, nh):
+    """Edge g has just got a ring: offer to the heap (item 3 m + t) the ring-merger corners it
+    makes available that the sweep in falling kd has passed (listed in ed as t * 3 + corner,
+    open throats and finite kd only, with the corner's other face edge, kd and sweep rank,
+    in rising rank: the passed ones, rank below dptr, come first). Available: both face edges
+    at the corner wet, both pores air at the level's start, the throat not filled. The sweep
+    tests the corners it has not passed itself, when it reaches them."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
+        if ed_r[k] >= dptr:
+            break
         t = ed[k] // 3
         mm = ed[k] % 3
         if done_d[t, mm] or filled[t] or not wet[ed_o[k]]:
             continue
         if _air_at_start(tp[t, 0], water, fill_level, level) \
                 and _air_at_start(tp[t, 1], water, fill_level, level):
-            done_d[t, mm] = True
-            if drank[t, mm] < dptr:              # the sweep has passed it: the heap
-                nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
+            done_d[t, mm] = True          # both its edges may get wet in one event: once
+            nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
     return nh
 
 
@@ -478,7 +481,7 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, dsk, dst, dsm, drank, kc_ts, ce_ts, kb, use_b, use_c,
+                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, kc_ts, ce_ts, kb, use_b, use_c,
                     use_d, water0, connw0,
                     trapped0, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
@@ -536,8 +539,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
         tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, dsk, dst, dsm,
-        drank, kc_ts, ce_ts, kb,
+        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst,
+        dse, kc_ts, ce_ts, kb,
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
         done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
@@ -548,8 +551,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
 
 @njit(cache=True)
 def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, dsk, dst, dsm,
-         drank, kc_ts, ce_ts, kb,
+         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst,
+         dse, kc_ts, ce_ts, kb,
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
          done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
@@ -566,7 +569,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
     ed_ptr, ed, ed_o, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_o), borrowed(ed_k)
-    dsk, dst, dsm, drank = borrowed(dsk), borrowed(dst), borrowed(dsm), borrowed(drank)
+    ed_r, dsk, dst, dse = borrowed(ed_r), borrowed(dsk), borrowed(dst), borrowed(dse)
     kc_ts, ce_ts, kb = borrowed(kc_ts), borrowed(ce_ts), borrowed(kb)
     top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
     water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
@@ -593,7 +596,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     wet[eid[pu_u[k], e]] = True
     nh = 0
     level = 0
-    nd = dsk.size
+    nd = dsk.size if use_d else 0
     dptr = 0              # the ring-merger corners in falling kd (dsk): those before dptr
     #                       have been passed (one that becomes available later: the heap)
     for t in range(nt):              # the start: every face with connected water behind it
@@ -603,11 +606,6 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                                     kc_ts, ce_ts, wet, filled, connw, water, trapped, top, kb,
                                     use_b, use_c, done_body, done_c, done_b, m, hk, hv, hi,
                                     hpos, nh)
-    if use_d:                        # ... and every ring merger whose two rings exist
-        for g in range(wet.size):
-            if wet[g]:
-                nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water, fill_level,
-                                    level, wet, done_d, drank, dptr, m, hk, hv, hi, hpos, nh)
     n_restash = 0
     _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bq, wq, uq)
     nlev = 0
@@ -624,8 +622,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
         ks = -np.inf
         while dptr < nd and dsk[dptr] >= kh:
             t = dst[dptr]
-            if done_d[t, dsm[dptr]] and _valid(3 * m + t, m, water, trapped, filled, tp,
-                                               fill_level, level):
+            if wet[dse[dptr, 0]] and wet[dse[dptr, 1]] and \
+                    _valid(3 * m + t, m, water, trapped, filled, tp, fill_level, level):
                 ks = dsk[dptr]
                 break
             dptr += 1
@@ -650,9 +648,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     continue
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
                 t = dst[dptr]
-                mm = dsm[dptr]
                 dptr += 1
-                if not done_d[t, mm]:
+                if not (wet[dse[dptr - 1, 0]] and wet[dse[dptr - 1, 1]]):
                     continue
                 x = 3 * m + t
             else:
@@ -728,8 +725,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw,
                                       water, trapped, top, done_c, m, hk, hv, hi, hpos, nh)
                 if use_d:
-                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, tp, filled, water,
-                                        fill_level, level, wet, done_d, drank, dptr, m, hk,
+                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water,
+                                        fill_level, level, wet, done_d, dptr, m, hk,
                                         hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
         n_restash += nst

@@ -95,8 +95,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
-                tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["dsk"], tab["dst"],
-                tab["dsm"], tab["drank"], tab["kc_ts"], tab["ce_ts"],
+                tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
+                tab["dst"], tab["dse"], tab["kc_ts"], tab["ce_ts"],
                 geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
                 connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
                 network.pore_top, network.pore_volume, intl)
@@ -167,7 +167,8 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     edge the finite candidates its ring completes (CSR): (c) as (t * 2 + s) * 3 + corner (the
     edge is the ring edge of that corner of throat t's face on side s; with the pore on that
     side and kc), (d) as t * 3 + corner of open throats (the edge is one of the two face edges
-    at that corner of throat t's face; with the other one and kd)."""
+    at that corner of throat t's face; with the other one, kd and the corner's rank in the
+    sweep, in rising rank), and the corners in falling kd with their two face edges."""
     from ._coop_engine import EIDX, FACES
 
     cached = getattr(geometry, "_engine_tables", None)
@@ -233,20 +234,28 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
             other.append(o)
             codes.append(tt * 3 + k)
             kval.append(geometry.kd[tu[tt], tf[tt], k])
-    out["ed_ptr"], order = _csr(np.concatenate(keys).astype(np.int64),
-                                np.arange(sum(k.size for k in keys)), ne)
-    out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], IDX)
-    out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], IDX)
-    out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
-    # every ring-merger corner in falling kd (the kernel sweeps them; rank: its position)
+    # every ring-merger corner in falling kd (the kernel sweeps them; rank: the position),
+    # with its two face edges
     code = np.concatenate(codes[::2]).astype(np.int64)          # each corner once
     kd = np.concatenate(kval[::2]).astype(np.float64)
     order = np.argsort(-kd, kind="stable")
     out["dsk"] = np.ascontiguousarray(kd[order])
     out["dst"] = np.ascontiguousarray(code[order] // 3, IDX)
-    out["dsm"] = np.ascontiguousarray(code[order] % 3, IDX)
-    drank = np.full((nt, 3), np.iinfo(IDX).max, IDX)
-    drank[out["dst"], out["dsm"]] = np.arange(order.size)
-    out["drank"] = drank
+    out["dse"] = np.ascontiguousarray(np.stack([np.concatenate(keys[::2])[order],
+                                                np.concatenate(other[::2])[order]], 1), IDX)
+    rank = np.empty(order.size, np.int64)
+    rank[order] = np.arange(order.size)
+    # per edge, its corners in rising rank (those the sweep has passed come first); each
+    # corner k has two entries in keys, (e1, other e2) then (e2, other e1)
+    kpos = np.cumsum([0] + [c.size for c in codes[::2]])
+    rank = np.concatenate([np.tile(rank[kpos[k]:kpos[k + 1]], 2) for k in range(3)])
+    key = np.concatenate(keys).astype(np.int64)
+    order = np.lexsort((rank, key))
+    out["ed_ptr"] = np.zeros(ne + 1, IDX)
+    np.cumsum(np.bincount(key, minlength=ne), out=out["ed_ptr"][1:])
+    out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], IDX)
+    out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], IDX)
+    out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
+    out["ed_r"] = np.ascontiguousarray(rank[order], IDX)
     geometry._engine_tables = out
     return out
