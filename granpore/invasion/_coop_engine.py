@@ -457,6 +457,35 @@ def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bu
             cnt += 1
 
 
+@njit(cache=True)
+def _start_phases(water, bottom, top, pt_ptr, pt_y, connw, trapped, queue):
+    """The start: connw the water linked to the bottom reservoir (through water pores and
+    open throats), trapped the air not linked to the top one (queue: per-pore scratch)."""
+    m = water.size
+    for phase in range(2):                  # 0: water from the bottom, 1: air from the top
+        mark = connw if phase == 0 else trapped
+        mark[:] = False
+        n = 0
+        for x in range(m):
+            if (water[x] if phase == 0 else not water[x]) and (bottom[x] if phase == 0
+                                                               else top[x]):
+                mark[x] = True
+                queue[n] = x
+                n += 1
+        j = 0
+        while j < n:
+            x = queue[j]
+            j += 1
+            for k in range(pt_ptr[x], pt_ptr[x + 1]):
+                y = pt_y[k]
+                if not mark[y] and water[y] == (phase == 0):
+                    mark[y] = True
+                    queue[n] = y
+                    n += 1
+    for x in range(m):                      # trapped: air, and not linked
+        trapped[x] = not (water[x] or trapped[x])
+
+
 @njit(cache=True, inline="always")
 def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
@@ -482,8 +511,8 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
                     ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, kc_ts, ce_ts, kb, use_b, use_c,
-                    use_d, water0, connw0,
-                    trapped0, wet0, top, vol, intl):
+                    use_d, water0, bottom,
+                    wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -497,8 +526,9 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     water = water0.copy()
     filled = np.zeros(nt, np.bool_)
     wet = wet0.copy()
-    connw = connw0.copy()
-    trapped = trapped0.copy()
+    connw = np.empty(m, np.bool_)
+    trapped = np.empty(m, np.bool_)
+    _start_phases(water, bottom, top, pt_ptr, pt_y, connw, trapped, np.empty(m, np.int32))
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
     fill_level = np.full(m, -1, np.int32)
     pore_kind = np.full(m, -1, np.int32)

@@ -75,7 +75,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     `mech` the mechanisms on. See `granpore.invasion.cooperative` (ring water:
     `granpore.invasion.ring_water`)."""
     from ._coop_engine import cooperative_run
-    from .graph import labels, topology
+    from .graph import topology
 
     geometry.check(network, conv.advancing_angle_deg, mech)
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
@@ -86,11 +86,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
         bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
     tab = _engine_tables(geometry, network)
     intl = network.pore_internal
-    topo = topology(network)
+    topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
-    # the start: water linked to the bottom reservoir, air cut off from the top one
-    _, connw0, air_linked = labels(topo, t_open[topo.throat], water0, network.pore_bottom,
-                                   network.pore_top)
     out = _call(cooperative_run, tab["tp"], t_open, bthr, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
@@ -98,8 +95,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
                 tab["dst"], tab["dse"], tab["kc_ts"], tab["ce_ts"],
                 geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
-                connw0.astype(bool), ~water0 & ~air_linked, wet0.astype(bool),
-                network.pore_top, network.pore_volume, intl)
+                network.pore_bottom, wet0.astype(bool), network.pore_top, network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
     fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
