@@ -457,39 +457,11 @@ def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bu
             cnt += 1
 
 
-@njit(cache=True)
-def _start_phases(water, bottom, top, pt_ptr, pt_y, connw, trapped, queue):
-    """The start: connw the water linked to the bottom reservoir (through water pores and
-    open throats), trapped the air not linked to the top one (queue: per-pore scratch)."""
-    m = water.size
-    for phase in range(2):                  # 0: water from the bottom, 1: air from the top
-        mark = connw if phase == 0 else trapped
-        mark[:] = False
-        n = 0
-        for x in range(m):
-            if (water[x] if phase == 0 else not water[x]) and (bottom[x] if phase == 0
-                                                               else top[x]):
-                mark[x] = True
-                queue[n] = x
-                n += 1
-        j = 0
-        while j < n:
-            x = queue[j]
-            j += 1
-            for k in range(pt_ptr[x], pt_ptr[x + 1]):
-                y = pt_y[k]
-                if not mark[y] and water[y] == (phase == 0):
-                    mark[y] = True
-                    queue[n] = y
-                    n += 1
-    for x in range(m):                      # trapped: air, and not linked
-        trapped[x] = not (water[x] or trapped[x])
-
-
 @njit(cache=True, inline="always")
 def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
-    reconnecting); appends every newly connected pore to out. Returns the new count."""
+    reconnecting); appends every newly connected pore to out. Returns the new count. (With
+    the air for water: the air linked to p.)"""
     connw[p] = True
     start = nout
     out[nout] = p
@@ -505,6 +477,26 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
                 out[nout] = y
                 nout += 1
     return nout
+
+
+@njit(cache=True)
+def _start_phases(water, bottom, top, pt_ptr, pt_y, connw, trapped, queue):
+    """The start: connw the water linked to the bottom reservoir (through water pores and
+    open throats), trapped the air not linked to the top one (queue: per-pore scratch)."""
+    connw[:] = False
+    n = 0
+    for x in range(water.size):
+        if water[x] and bottom[x] and not connw[x]:
+            n = _connect_water(x, water, connw, pt_ptr, pt_y, queue, n)
+    air = ~water
+    linked = trapped                        # the air linked to the top, then its complement
+    linked[:] = False
+    n = 0
+    for x in range(water.size):
+        if air[x] and top[x] and not linked[x]:
+            n = _connect_water(x, air, linked, pt_ptr, pt_y, queue, n)
+    for x in range(water.size):
+        trapped[x] = air[x] and not linked[x]
 
 
 @njit(cache=True)
