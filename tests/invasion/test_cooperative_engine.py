@@ -96,7 +96,9 @@ def test_walled_networks_agree_with_the_oracle(periodic):
 @pytest.mark.parametrize("main", [False, True])
 def test_mechanisms_off_through_the_kernel_is_todays_curve(main):
     pk, net = _case(3, 200)
-    g = cooperative_geometry(net, pk, mechanisms="none")
+    # a geometry with every criterion: switched off in the kernel, none of them may act
+    g = cooperative_geometry(net, pk)
+    assert np.isfinite(g.kd).any() and np.isfinite(g.kc).any()
     dr = drainage(net) if main else None
     base = imbibition(net, initial=dr)
     w0, pc0, _ = _initial(net, "imbibition", dr)
