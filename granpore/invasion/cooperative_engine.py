@@ -11,7 +11,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from ..network.core import PoreNetwork
+from ..network.core import NetworkError, PoreNetwork
 from .conventions import Convention, directed_thresholds, throat_open
 from .cooperative import CooperativeGeometry, mechanisms_label
 from .curve import Curve, State
@@ -173,7 +173,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     m, nt = network.n_pores, network.n_throats
     big = np.iinfo(IDX).max
     if max(3 * m + nt, 6 * nt, 6 * geometry.unit_pore.size) >= big:
-        raise ValueError(f"network: {m} pores and {nt} throats; the cooperative engine's "
+        raise NetworkError(f"network: {m} pores and {nt} throats; the cooperative engine's "
                          f"32-bit indices allow 3 x pores + throats, 6 x throats and 6 x units "
                          f"below {big}")
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
