@@ -398,28 +398,31 @@ def _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y, air_cut, uma
 
 
 @njit(cache=True)
-def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bucket, nxt,
+def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bucket, nxt,
                     seen, n_buckets=1024):
     """Initial support levels: the depth of a tree of the air grown from the top pores that
     always extends, next, from the discovered pore expected to stay air longest (smallest
     body threshold over its faces, in log-spaced buckets: a widest-path tree), so that the
     pores expected to fill early hang at its leaves and filling them takes no other pore's
-    support. bucket/nxt/seen: per-pore scratch."""
+    support; the air it does not reach is the start's trapped air (written to trapped).
+    bucket/nxt/seen: per-pore scratch."""
     m = lvl.size
-    key = np.full(m, np.nan)
+    key = np.full(m, -np.inf)       # each pore's largest body threshold over its open
+    for t in range(tp.shape[0]):    # throats (read throat by throat: in memory order)
+        if t_open[t] and tp[t, 0] != tp[t, 1]:
+            for s in range(2):
+                if bthr[t, s] > key[tp[t, s]]:
+                    key[tp[t, s]] = bthr[t, s]
     lo = np.inf
     hi = -np.inf
-    for x in range(m):              # each pore's key: the log of its largest body threshold
-        v = -np.inf
-        for k in range(pt_ptr[x], pt_ptr[x + 1]):
-            b = bthr[pt_t[k], 1 - pt_s[k]]
-            if b > v:
-                v = b
+    for x in range(m):              # ... and its log
         seen[x] = 0
-        if v > 0:
-            key[x] = np.log(v)
+        if key[x] > 0:
+            key[x] = np.log(key[x])
             lo = min(lo, key[x])
             hi = max(hi, key[x])
+        else:
+            key[x] = np.nan
     span = hi - lo if hi > lo else 1.0
     for x in range(m):              # no finite threshold: the first bucket
         f = (key[x] - lo) / span if key[x] == key[x] else 0.0
@@ -430,7 +433,7 @@ def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bu
     cnt = 0
     for x in range(m):
         lvl[x] = big
-        if top[x] and not (water[x] or trapped[x]):
+        if top[x] and not water[x]:
             lvl[x] = 0
             seen[x] = 1
             b = bucket[x]
@@ -446,7 +449,7 @@ def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bu
         cnt -= 1
         for k in range(pt_ptr[x], pt_ptr[x + 1]):
             y = pt_y[k]
-            if seen[y] or water[y] or trapped[y]:
+            if seen[y] or water[y]:
                 continue
             seen[y] = 1
             lvl[y] = lvl[x] + 1
@@ -455,13 +458,14 @@ def _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bu
             head[b] = y
             cur = min(cur, b)
             cnt += 1
+    for x in range(m):
+        trapped[x] = not water[x] and lvl[x] == big
 
 
 @njit(cache=True, inline="always")
 def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
-    reconnecting); appends every newly connected pore to out. Returns the new count. (With
-    the air for water: the air linked to p.)"""
+    reconnecting); appends every newly connected pore to out. Returns the new count."""
     connw[p] = True
     start = nout
     out[nout] = p
@@ -480,23 +484,14 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
 
 
 @njit(cache=True)
-def _start_phases(water, bottom, top, pt_ptr, pt_y, connw, trapped, queue):
+def _start_water(water, bottom, pt_ptr, pt_y, connw, queue):
     """The start: connw the water linked to the bottom reservoir (through water pores and
-    open throats), trapped the air not linked to the top one (queue: per-pore scratch)."""
+    open throats; queue: per-pore scratch)."""
     connw[:] = False
     n = 0
     for x in range(water.size):
         if water[x] and bottom[x] and not connw[x]:
             n = _connect_water(x, water, connw, pt_ptr, pt_y, queue, n)
-    air = ~water
-    linked = trapped                        # the air linked to the top, then its complement
-    linked[:] = False
-    n = 0
-    for x in range(water.size):
-        if air[x] and top[x] and not linked[x]:
-            n = _connect_water(x, air, linked, pt_ptr, pt_y, queue, n)
-    for x in range(water.size):
-        trapped[x] = air[x] and not linked[x]
 
 
 @njit(cache=True)
@@ -520,7 +515,15 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     wet = wet0.copy()
     connw = np.empty(m, np.bool_)
     trapped = np.empty(m, np.bool_)
-    _start_phases(water, bottom, top, pt_ptr, pt_y, connw, trapped, np.empty(m, np.int32))
+    per_pore = np.empty((9, m), np.int32)      # support levels, lost-support and visit
+    #                                            stamps, piece states, three queues,
+    #                                            changed pores, newly connected pores
+    _start_water(water, bottom, pt_ptr, pt_y, connw, per_pore[4])
+    # the support tree of the air, and the air it does not reach: trapped at the start
+    _support_levels(per_pore[0], trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr,
+                    per_pore[6], per_pore[4], per_pore[5])
+    per_pore[1] = 0
+    per_pore[2] = 0
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
     fill_level = np.full(m, -1, np.int32)
     pore_kind = np.full(m, -1, np.int32)
@@ -551,9 +554,6 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     stash_v = np.empty(cap, np.int32)
     lev_k = np.empty(m + nt + 1, np.float64)
     lev_s = np.empty(m + nt + 1, np.float64)
-    per_pore = np.empty((9, m), np.int32)      # support levels, lost-support and visit
-    per_pore[1] = 0                            # stamps, piece states, three queues,
-    per_pore[2] = 0                            # changed pores, newly connected pores
     in_queue = np.zeros(m, np.bool_)
     seeds = np.empty(ns_cap, np.int32)
     changed_t = np.empty(nt, np.int32)
@@ -629,7 +629,6 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                                     use_b, use_c, done_body, done_c, done_b, m, hk, hv, hi,
                                     hpos, nh)
     n_restash = 0
-    _support_levels(lvl, water, trapped, top, pt_ptr, pt_t, pt_s, pt_y, bthr, bq, wq, uq)
     nlev = 0
     s_vol = 0.0
     for p in range(m):
