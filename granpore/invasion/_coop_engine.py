@@ -32,15 +32,19 @@ Trapping. Every air pore linked to the top reservoir keeps a support level: a to
 supported; any other is supported by an air neighbour (open link, no filled throat between)
 of lower level that is itself supported, so following supports downhill reaches the top.
 The levels start as the depths of a widest-path tree of the air from the top pores, grown
-always from the pore expected to stay air longest (smallest body threshold, in 1024
-log-spaced classes): the pores expected to fill early hang at its leaves, and filling them
-takes nobody's support. After each level, the air neighbours of what changed (pores
-filled, throats closed) are checked; a pore that has lost its support passes the check on
-to its neighbours of higher level (a worklist), and the pores left unsupported are
-resolved exactly: each of their pieces is searched breadth first through unsupported pores
-only, until it meets a supported pore (its pores get new levels, breadth first from there)
-or runs out (a trapped piece). Cost: a few checks per event plus the unsupported pores, so
-the run is O(N log N) in practice (the heap).
+always from the pore expected to stay air longest (smallest body threshold, in 1024 log-
+spaced classes): the pores expected to fill early hang at its leaves, and filling them
+takes nobody's support. With ring merger (d), whose snap-offs cut links inside the air, the
+tree is grown over the links instead, always adding the link expected to stay open longest
+(until its far pore fills or its throat closes, whichever comes first), so that snap-offs
+too tend to cut leaves (trapping steps at 40,000 spheres, main imbibition: 2.5 M -> 0.49
+M). After each level, the air neighbours of what changed (pores filled, throats closed) are
+checked; a pore that has lost its support passes the check on to its neighbours of higher
+level (a worklist), and the pores left unsupported are resolved exactly: each of their
+pieces is searched breadth first through unsupported pores only, until it meets a supported
+pore (its pores get new levels, breadth first from there) or runs out (a trapped piece).
+Cost: a few checks per event plus the unsupported pores, so the run is O(N log N) in
+practice (the heap).
 
 Implementation. `cooperative_run` allocates every buffer at its final size (the heap holds
 each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of
@@ -462,6 +466,88 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
         trapped[x] = not water[x] and lvl[x] == big
 
 
+@njit(cache=True)
+def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bthr, t_kd,
+                   seen, n_buckets=1024):
+    """Initial support levels when throats can close (ring merger, (d)): the depth of a
+    tree of the air grown from the top pores that always adds, next, the link expected to
+    stay open longest, a link from pore x to pore y through throat t ending when y fills
+    (its largest body threshold) or t closes (its largest ring-merger kd), whichever comes
+    first (the larger kappa; log-spaced buckets: a widest-path tree over the links). So the
+    snap-offs, like the fillings, tend to cut leaves of the tree, and take no other pore's
+    support. The air it does not reach is the start's trapped air (written to trapped).
+    seen: per-pore scratch."""
+    m = lvl.size
+    key = np.full(m, -np.inf)       # each pore's largest body threshold over its open
+    for t in range(tp.shape[0]):    # throats (read throat by throat: in memory order)
+        if t_open[t] and tp[t, 0] != tp[t, 1]:
+            for s in range(2):
+                if bthr[t, s] > key[tp[t, s]]:
+                    key[tp[t, s]] = bthr[t, s]
+    lo = np.inf
+    hi = -np.inf
+    for x in range(m):
+        seen[x] = 0
+        if key[x] > 0:
+            lo = min(lo, np.log(key[x]))
+            hi = max(hi, np.log(key[x]))
+    for t in range(tp.shape[0]):
+        if t_kd[t] > 0:
+            lo = min(lo, np.log(t_kd[t]))
+            hi = max(hi, np.log(t_kd[t]))
+    span = hi - lo if hi > lo else 1.0
+    ne = pt_y.size
+    enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
+    elvl = np.empty(ne, np.int32)   # the level each would give its pore
+    head = np.full(n_buckets, -1, np.int64)
+    big = np.iinfo(np.int32).max
+    cur = n_buckets
+    cnt = 0
+    for x in range(m):
+        lvl[x] = big
+    for x0 in range(m + 1):
+        # x0 < m: a top air pore joins at level 0; x0 == m: grow the tree from the links
+        if x0 < m:
+            if not top[x0] or water[x0]:
+                continue
+            seen[x0] = 1
+            lvl[x0] = 0
+            todo = x0
+        else:
+            todo = -1
+        while True:
+            if todo < 0:
+                if cnt == 0 or x0 < m:
+                    break
+                while head[cur] < 0:
+                    cur += 1
+                k = head[cur]
+                head[cur] = enxt[k]
+                cnt -= 1
+                y = pt_y[k]
+                if seen[y] or water[y]:
+                    continue
+                seen[y] = 1
+                lvl[y] = elvl[k]
+                todo = y
+            x = todo
+            todo = -1
+            for k in range(pt_ptr[x], pt_ptr[x + 1]):    # x's links to air not yet joined
+                y = pt_y[k]
+                if seen[y] or water[y]:
+                    continue
+                d = max(key[y], t_kd[pt_t[k]])
+                f = (np.log(d) - lo) / span if d > 0 else 0.0
+                b = min(n_buckets - 1, max(0, np.int64(f * (n_buckets - 1))))
+                elvl[k] = lvl[x] + 1
+                enxt[k] = head[b]
+                head[b] = k
+                cur = min(cur, b)
+                cnt += 1
+    for x in range(m):
+        trapped[x] = not water[x] and lvl[x] == big
+
+
 @njit(cache=True, inline="always")
 def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
@@ -497,8 +583,8 @@ def _start_water(water, bottom, pt_ptr, pt_y, connw, queue):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, kc_ts, ce_ts, kb, use_b, use_c,
-                    use_d, water0, bottom,
+                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, t_kd, kc_ts, ce_ts, kb, use_b,
+                    use_c, use_d, water0, bottom,
                     wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
@@ -520,8 +606,12 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     #                                            changed pores, newly connected pores
     _start_water(water, bottom, pt_ptr, pt_y, connw, per_pore[4])
     # the support tree of the air, and the air it does not reach: trapped at the start
-    _support_levels(per_pore[0], trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr,
-                    per_pore[6], per_pore[4], per_pore[5])
+    if use_d:
+        _support_links(per_pore[0], trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y,
+                       bthr, t_kd, per_pore[5])
+    else:
+        _support_levels(per_pore[0], trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr,
+                        per_pore[6], per_pore[4], per_pore[5])
     per_pore[1] = 0
     per_pore[2] = 0
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped

@@ -93,7 +93,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
-                tab["dst"], tab["dse"], tab["kc_ts"], tab["ce_ts"],
+                tab["dst"], tab["dse"], tab["t_kd"], tab["kc_ts"], tab["ce_ts"],
                 geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
                 network.pore_bottom, wet0.astype(bool), network.pore_top, network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
@@ -239,6 +239,8 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["dst"] = np.ascontiguousarray(code[order] // 3, IDX)
     out["dse"] = np.ascontiguousarray(np.stack([np.concatenate(keys[::2])[order],
                                                 np.concatenate(other[::2])[order]], 1), IDX)
+    out["t_kd"] = np.full(nt, -np.inf)                 # each throat's largest kd
+    np.maximum.at(out["t_kd"], out["dst"], out["dsk"])
     rank = np.empty(order.size, np.int64)
     rank[order] = np.arange(order.size)
     # per edge, its corners in rising rank (those the sweep has passed come first); each
