@@ -401,6 +401,19 @@ def _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y, air_cut, uma
     return steps
 
 
+@njit(cache=True, inline="always")
+def _largest_body_threshold(m, tp, t_open, bthr):
+    """Each pore's largest body threshold over its open throats (-inf: none), read throat by
+    throat (in memory order)."""
+    key = np.full(m, -np.inf)
+    for t in range(tp.shape[0]):
+        if t_open[t] and tp[t, 0] != tp[t, 1]:
+            for s in range(2):
+                if bthr[t, s] > key[tp[t, s]]:
+                    key[tp[t, s]] = bthr[t, s]
+    return key
+
+
 @njit(cache=True)
 def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bucket, nxt,
                     seen, n_buckets=1024):
@@ -411,12 +424,7 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
     support; the air it does not reach is the start's trapped air (written to trapped).
     bucket/nxt/seen: per-pore scratch."""
     m = lvl.size
-    key = np.full(m, -np.inf)       # each pore's largest body threshold over its open
-    for t in range(tp.shape[0]):    # throats (read throat by throat: in memory order)
-        if t_open[t] and tp[t, 0] != tp[t, 1]:
-            for s in range(2):
-                if bthr[t, s] > key[tp[t, s]]:
-                    key[tp[t, s]] = bthr[t, s]
+    key = _largest_body_threshold(m, tp, t_open, bthr)
     lo = np.inf
     hi = -np.inf
     for x in range(m):              # ... and its log
@@ -478,12 +486,7 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
     support. The air it does not reach is the start's trapped air (written to trapped).
     seen: per-pore scratch."""
     m = lvl.size
-    key = np.full(m, -np.inf)       # each pore's largest body threshold over its open
-    for t in range(tp.shape[0]):    # throats (read throat by throat: in memory order)
-        if t_open[t] and tp[t, 0] != tp[t, 1]:
-            for s in range(2):
-                if bthr[t, s] > key[tp[t, s]]:
-                    key[tp[t, s]] = bthr[t, s]
+    key = _largest_body_threshold(m, tp, t_open, bthr)
     lo = np.inf
     hi = -np.inf
     for x in range(m):
