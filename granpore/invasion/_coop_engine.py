@@ -414,6 +414,21 @@ def _largest_body_threshold(m, tp, t_open, bthr):
     return key
 
 
+@njit(cache=True, inline="always")
+def _bucket_push(head, nxt, item, b):
+    """Put item first in bucket b of a bucket queue (linked lists: head per bucket, nxt per
+    item)."""
+    nxt[item] = head[b]
+    head[b] = item
+
+
+@njit(cache=True, inline="always")
+def _unreached_air(trapped, water, lvl, big):
+    """The start's trapped air: the air the support tree did not reach (level big)."""
+    for x in range(water.size):
+        trapped[x] = not water[x] and lvl[x] == big
+
+
 @njit(cache=True)
 def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bucket, nxt,
                     seen, n_buckets=1024):
@@ -449,8 +464,7 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
             lvl[x] = 0
             seen[x] = 1
             b = bucket[x]
-            nxt[x] = head[b]
-            head[b] = x
+            _bucket_push(head, nxt, x, b)
             cur = min(cur, b)
             cnt += 1
     while cnt > 0:
@@ -466,12 +480,10 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
             seen[y] = 1
             lvl[y] = lvl[x] + 1
             b = bucket[y]
-            nxt[y] = head[b]
-            head[b] = y
+            _bucket_push(head, nxt, y, b)
             cur = min(cur, b)
             cnt += 1
-    for x in range(m):
-        trapped[x] = not water[x] and lvl[x] == big
+    _unreached_air(trapped, water, lvl, big)
 
 
 @njit(cache=True)
@@ -502,12 +514,11 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
     ne = pt_y.size
     enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
     elvl = np.empty(ne, np.int32)   # the level each would give its pore
-    head = np.full(n_buckets, -1, np.int64)
     big = np.iinfo(np.int32).max
-    cur = n_buckets
+    lvl[:] = big
+    head = np.full(n_buckets, -1, np.int64)     # bucket -> first waiting link
+    cur = n_buckets                             # the lowest bucket that may hold one
     cnt = 0
-    for x in range(m):
-        lvl[x] = big
     for x0 in range(m + 1):
         # x0 < m: a top air pore joins at level 0; x0 == m: grow the tree from the links
         if x0 < m:
@@ -543,12 +554,10 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
                 f = (np.log(d) - lo) / span if d > 0 else 0.0
                 b = min(n_buckets - 1, max(0, np.int64(f * (n_buckets - 1))))
                 elvl[k] = lvl[x] + 1
-                enxt[k] = head[b]
-                head[b] = k
+                _bucket_push(head, enxt, k, b)
                 cur = min(cur, b)
                 cnt += 1
-    for x in range(m):
-        trapped[x] = not water[x] and lvl[x] == big
+    _unreached_air(trapped, water, lvl, big)
 
 
 @njit(cache=True, inline="always")
