@@ -10,7 +10,9 @@ this run: build_network (baseline of the geometry), the cooperative geometry
 today's imbibition (primary, and main after primary drainage; exact event curves) and the
 cooperative engine on the same start states per mechanism set, unmerged and merged
 (overlap:1). Every timed call follows a warm-up call (numba kernels compiled or loaded).
-Ratios: engine / today's imbibition (the issue's target: within 2x), geometry / build.
+Ratios: engine / today's imbibition (the issue's target: within 2x), geometry / build. Per
+cooperative run also its levels and trapping steps (pores the trapping examined), the
+counts its cost follows.
 The engine rows of one network and process are timed in rounds (today's, c, d, all, then
 again), and the best of --repeat rounds is reported: a slow spell of the machine hits them
 alike.
@@ -65,7 +67,8 @@ def main() -> None:
           f"(parts: " + ", ".join(f"{k} {v:.2f}" for k, v in geo.timings.items()) + ")")
     print(f"  merged, reused         {t_geo_m:8.4f} s")
     print(f"{'network':9s} {'process':9s} {'mechanisms':10s} {'time [s]':>9s} "
-          f"{'x today':>8s} {'S_max':>7s} {'snap-off':>8s} {'by (c)':>6s}")
+          f"{'x today':>8s} {'S_max':>7s} {'snap-off':>8s} {'by (c)':>6s} {'levels':>7s} "
+          f"{'trap steps':>10s}")
     for label, nw, g in (("unit", net, geo), ("merged", merged, geo_m)):
         dr = drainage(nw)
         for proc, init in (("primary", None), ("main", dr)):
@@ -80,7 +83,8 @@ def main() -> None:
                 c = out[mech]
                 print(f"{label:9s} {proc:9s} {mech:10s} {t[mech]:9.4f} "
                       f"{t[mech] / t['today']:8.2f} {c.s_max:7.3f} {c.stats['snap_off']:8d} "
-                      f"{c.stats['filled_by_c']:6d}")
+                      f"{c.stats['filled_by_c']:6d} {c.stats['n_events']:7d} "
+                      f"{c.stats['trap_search_steps']:10d}")
 
 
 def rounds(runs: dict, repeat: int):
