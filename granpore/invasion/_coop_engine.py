@@ -69,10 +69,6 @@ EIDX = np.full((4, 4), -1, dtype=np.int64)
 for _n, (_a, _b) in enumerate(EDGES):
     EIDX[_a, _b] = EIDX[_b, _a] = _n
 EFACES = np.array([[f for f in range(4) if f not in e] for e in EDGES], dtype=np.int64)
-POS = np.full((4, 4), -1, dtype=np.int64)          # POS[f, k]: index of vertex k in FACES[f]
-for _f in range(4):
-    for _i in range(3):
-        POS[_f, FACES[_f, _i]] = _i
 
 BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 
@@ -415,6 +411,28 @@ def _largest_body_threshold(m, tp, t_open, bthr):
 
 
 @njit(cache=True, inline="always")
+def _log_range(v, lo, hi):
+    """log(v) where v > 0, else -inf, in place; returns (lo, hi) widened to the finite
+    logs."""
+    for i in range(v.size):
+        if v[i] > 0:
+            v[i] = np.log(v[i])
+            lo = min(lo, v[i])
+            hi = max(hi, v[i])
+        else:
+            v[i] = -np.inf
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _log_class(lv, lo, span, n_buckets):
+    """The bucket of log value lv in n_buckets classes over [lo, lo + span] (-inf, i.e. no
+    finite threshold: the first)."""
+    f = (lv - lo) / span if lv > -np.inf else 0.0
+    return min(n_buckets - 1, max(0, np.int64(f * (n_buckets - 1))))
+
+
+@njit(cache=True, inline="always")
 def _bucket_push(head, nxt, item, b):
     """Put item first in bucket b of a bucket queue (linked lists: head per bucket, nxt per
     item)."""
@@ -440,20 +458,11 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
     bucket/nxt/seen: per-pore scratch."""
     m = lvl.size
     key = _largest_body_threshold(m, tp, t_open, bthr)
-    lo = np.inf
-    hi = -np.inf
-    for x in range(m):              # ... and its log
-        seen[x] = 0
-        if key[x] > 0:
-            key[x] = np.log(key[x])
-            lo = min(lo, key[x])
-            hi = max(hi, key[x])
-        else:
-            key[x] = np.nan
+    lo, hi = _log_range(key, np.inf, -np.inf)
     span = hi - lo if hi > lo else 1.0
-    for x in range(m):              # no finite threshold: the first bucket
-        f = (key[x] - lo) / span if key[x] == key[x] else 0.0
-        bucket[x] = min(n_buckets - 1, max(0, np.int64(f * (n_buckets - 1))))
+    for x in range(m):
+        seen[x] = 0
+        bucket[x] = _log_class(key[x], lo, span, n_buckets)
     head = np.full(n_buckets, -1, np.int64)
     big = np.iinfo(np.int32).max
     cur = n_buckets
@@ -499,18 +508,11 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
     seen: per-pore scratch."""
     m = lvl.size
     key = _largest_body_threshold(m, tp, t_open, bthr)
-    lo = np.inf
-    hi = -np.inf
-    for x in range(m):
-        seen[x] = 0
-        if key[x] > 0:
-            lo = min(lo, np.log(key[x]))
-            hi = max(hi, np.log(key[x]))
-    for t in range(tp.shape[0]):
-        if t_kd[t] > 0:
-            lo = min(lo, np.log(t_kd[t]))
-            hi = max(hi, np.log(t_kd[t]))
+    lo, hi = _log_range(key, np.inf, -np.inf)           # the logs, each once
+    lkd = t_kd.copy()
+    lo, hi = _log_range(lkd, lo, hi)
     span = hi - lo if hi > lo else 1.0
+    seen[:] = 0
     ne = pt_y.size
     enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
     elvl = np.empty(ne, np.int32)   # the level each would give its pore
@@ -550,9 +552,7 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
                 y = pt_y[k]
                 if seen[y] or water[y]:
                     continue
-                d = max(key[y], t_kd[pt_t[k]])
-                f = (np.log(d) - lo) / span if d > 0 else 0.0
-                b = min(n_buckets - 1, max(0, np.int64(f * (n_buckets - 1))))
+                b = _log_class(max(key[y], lkd[pt_t[k]]), lo, span, n_buckets)
                 elvl[k] = lvl[x] + 1
                 _bucket_push(head, enxt, k, b)
                 cur = min(cur, b)

@@ -152,11 +152,11 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
   theta = 0 and 30 degrees: the same points, phases and trapped masks.
 * Every switch off dispatches to today's engine, so the curves are today's bit for bit;
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
-* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry 7-9 network builds (once
-  per network and angle; a merged network reuses its unit network's); the engine 1.7-1.9
-  times today's main imbibition with (c), 2.4-2.8 times with (d) or all, 3.1-6.1 times its
-  primary imbibition (the ring candidate lists, the heap, the support checks); the aim was
-  2x.
+* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry about 7 network builds
+  (once per network and angle; a merged network reuses its unit network's); the engine
+  1.5-1.6 times today's main imbibition with (c), 1.7-1.9 with (d), 1.9-2.0 with all, and
+  2.7-3.9 times its primary imbibition (about 1 us per level, nearly all cache misses on
+  the per-pore and per-throat tables); the aim was 2x.
 
 References
 ----------

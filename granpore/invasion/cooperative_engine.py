@@ -95,7 +95,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
                 tab["dst"], tab["dse"], tab["t_kd"], tab["kc_ts"], tab["ce_ts"],
                 geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
-                network.pore_bottom, wet0.astype(bool), network.pore_top, network.pore_volume, intl)
+                network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
+                network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
     fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
