@@ -71,6 +71,7 @@ for _n, (_a, _b) in enumerate(EDGES):
 EFACES = np.array([[f for f in range(4) if f not in e] for e in EDGES], dtype=np.int64)
 
 BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
+NO_LEVEL = np.iinfo(np.int32).max   # the support level of water and trapped air
 
 
 @njit(cache=True, inline="always")
@@ -189,7 +190,7 @@ def _valid(x, m, water, trapped, filled, tp, fill_level, level):
 
 @njit(cache=True, inline="always")
 def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, wet, filled,
-                   connw, water, trapped, top, kb, use_b, use_c, done_body, done_c, done_b, m,
+                   connw, water, trapped, top, kb, use_b, use_c, side_st, done_b, m,
                    hk, hv, hi, hpos, nh):
     """Throat t has just become a water face of its side-s pore p (the other side's water got
     connected, or t filled; t is no self-loop): push p's body candidate through t and the
@@ -197,14 +198,17 @@ def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, w
     corners, by throat side)."""
     if water[p] or trapped[p] or top[p] or not t_open[t]:
         return nh
-    if not done_body[t, s]:
-        done_body[t, s] = True
+    st = side_st[t, s]
+    if not st & 1:
+        st |= 1
+        side_st[t, s] = st
         nh = _offer(hk, hv, hi, hpos, nh, -bthr[t, s], BODY * m + p, m)
-    if use_c:
+    if use_c and st & 2:
         for mm in range(3):
             v = kc_ts[t, s, mm]
-            if v == v and not done_c[t, s, mm] and wet[ce_ts[t, s, mm]]:
-                done_c[t, s, mm] = True
+            if v == v and not st & (4 << mm) and wet[ce_ts[t, s, mm]]:
+                st |= 4 << mm
+                side_st[t, s] = st
                 nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_C * m + p, m)
     if use_b:
         u, f = tu2[t, s], tf2[t, s]
@@ -223,7 +227,7 @@ def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, w
 
 @njit(cache=True, inline="always")
 def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, trapped, top,
-                 done_c, m, hk, hv, hi, hpos, nh):
+                 side_st, m, hk, hv, hi, hpos, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
     ec as (t * 2 + s) * 3 + corner: the corner of throat t's face on side s, finite kc only,
     with the pore on that side and kc) where that face already has water behind it."""
@@ -235,8 +239,9 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, tr
         t = code // 6
         s = (code // 3) % 2
         mm = code % 3
-        if not done_c[t, s, mm] and _throat_water(t, p, tp, t_open, filled, connw):
-            done_c[t, s, mm] = True
+        st = side_st[t, s]
+        if not st & (4 << mm) and _throat_water(t, p, tp, t_open, filled, connw):
+            side_st[t, s] = st | (4 << mm)
             nh = _offer(hk, hv, hi, hpos, nh, -ec_k[k], KIND_C * m + p, m)
     return nh
 
@@ -268,14 +273,14 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water, fill_leve
 def _supported(x, lvl, water, trapped, top, umark, stamp, pt_ptr, pt_y, air_cut):
     """Whether air pore x keeps its support: it is a top pore, or an open air link leads to
     an air pore of lower support level that has not lost its own support this level."""
-    if top[x]:
-        return True
     lx = lvl[x]
+    if lx == 0:                   # a top pore (every other level is above 0)
+        return True
     for k in range(pt_ptr[x], pt_ptr[x + 1]):
         if air_cut[k]:
             continue
         y = pt_y[k]
-        if lvl[y] < lx and not (water[y] or trapped[y]) and umark[y] != stamp:
+        if lvl[y] < lx and umark[y] != stamp:        # (water and trapped air: NO_LEVEL)
             return True
     return False
 
@@ -361,6 +366,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y, air_cut, uma
             else:
                 res[x] = 2
                 trapped[x] = True
+                lvl[x] = NO_LEVEL
                 trap_level[x] = level
     # 3. new support levels for the connected ones: breadth first from the supported pores
     nb = 0
@@ -464,7 +470,7 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
         seen[x] = 0
         bucket[x] = _log_class(key[x], lo, span, n_buckets)
     head = np.full(n_buckets, -1, np.int64)
-    big = np.iinfo(np.int32).max
+    big = NO_LEVEL
     cur = n_buckets
     cnt = 0
     for x in range(m):
@@ -516,7 +522,7 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
     ne = pt_y.size
     enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
     elvl = np.empty(ne, np.int32)   # the level each would give its pore
-    big = np.iinfo(np.int32).max
+    big = NO_LEVEL
     lvl[:] = big
     head = np.full(n_buckets, -1, np.int64)     # bucket -> first waiting link
     cur = n_buckets                             # the lowest bucket that may hold one
@@ -595,9 +601,8 @@ def _start_water(water, bottom, pt_ptr, pt_y, connw, queue):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, t_kd, kc_ts, ce_ts, kb, use_b,
-                    use_c, use_d, water0, bottom,
-                    wet0, top, vol, intl):
+                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, t_kd, kc_ts, ce_ts, c_side,
+                    kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -630,8 +635,8 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     fill_level = np.full(m, -1, np.int32)
     pore_kind = np.full(m, -1, np.int32)
     throat_level = np.full(nt, -1, np.int32)
-    done_body = np.zeros((nt, 2), np.bool_)
-    done_c = np.zeros(kc_ts.shape, np.bool_)
+    side_st = c_side.copy()      # per throat side: 1 body offered, 2 has (c),
+    #                               4 << corner: that corner's (c) offered
     done_b = np.zeros(kb.shape, np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
     # fixed capacities (no buffer grows in the loop): the heap holds each pore and throat
@@ -667,7 +672,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
         dse, kc_ts, ce_ts, kb,
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
-        done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
+        side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
         per_pore, in_queue, seeds, changed_t, touched, air_cut)
     return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
             fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
@@ -679,7 +684,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
          dse, kc_ts, ce_ts, kb,
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
-         done_body, done_c, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
+         side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
          per_pore, in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, candidates offered, pores examined by the trapping)). Every array
@@ -701,8 +706,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     trapped, trap_level, fill_level = borrowed(trapped), borrowed(trap_level), \
         borrowed(fill_level)
     pore_kind, throat_level = borrowed(pore_kind), borrowed(throat_level)
-    done_body, done_c, done_b, done_d = borrowed(done_body), borrowed(done_c), \
-        borrowed(done_b), borrowed(done_d)
+    side_st, done_b, done_d = borrowed(side_st), borrowed(done_b), borrowed(done_d)
     hk, hv, hi, hpos = borrowed(hk), borrowed(hv), borrowed(hi), borrowed(hpos)
     stash_k, stash_v = borrowed(stash_k), borrowed(stash_v)
     lev_k, lev_s = borrowed(lev_k), borrowed(lev_s)
@@ -728,7 +732,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1]:
                 nh = _on_face_water(t, s, tp[t, s], tp, t_open, bthr, tu2, tf2, uthroat,
                                     kc_ts, ce_ts, wet, filled, connw, water, trapped, top, kb,
-                                    use_b, use_c, done_body, done_c, done_b, m, hk, hv, hi,
+                                    use_b, use_c, side_st, done_b, m, hk, hv, hi,
                                     hpos, nh)
     n_restash = 0
     nlev = 0
@@ -832,21 +836,22 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     for side in range(2):
                         nh = _on_face_water(t, side, tp[t, side], tp, t_open, bthr, tu2, tf2,
                                             uthroat, kc_ts, ce_ts, wet, filled, connw, water,
-                                            trapped, top, kb, use_b, use_c, done_body, done_c,
-                                            done_b, m, hk, hv, hi, hpos, nh)
+                                            trapped, top, kb, use_b, use_c, side_st, done_b,
+                                            m, hk, hv, hi, hpos, nh)
             else:
                 for i in range(nnew):
                     y0 = newly[i]
                     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
                         nh = _on_face_water(pt_t[k], pt_s[k], pt_y[k], tp, t_open, bthr, tu2,
                                             tf2, uthroat, kc_ts, ce_ts, wet, filled, connw,
-                                            water, trapped, top, kb, use_b, use_c, done_body,
-                                            done_c, done_b, m, hk, hv, hi, hpos, nh)
+                                            water, trapped, top, kb, use_b, use_c, side_st,
+                                            done_b, m, hk, hv, hi, hpos, nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c:
                     nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw,
-                                      water, trapped, top, done_c, m, hk, hv, hi, hpos, nh)
+                                      water, trapped, top, side_st, m, hk, hv, hi, hpos,
+                                      nh)
                 if use_d:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water,
                                         fill_level, level, wet, done_d, dptr, m, hk,
@@ -855,26 +860,32 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
         n_restash += nst
         for i in range(nst):
             nh = _offer(hk, hv, hi, hpos, nh, stash_k[i], stash_v[i], m)
-        # ---- trapping after the level
+        # ---- trapping after the level: only an air neighbour of higher level can have
+        # had its support through what changed (a filled pore, a closed link)
         ns = 0
-        for i in range(ncp + nct):
-            if i < ncp:
-                p = changed_p[i]
-                for k in range(pt_ptr[p], pt_ptr[p + 1]):
-                    t = pt_t[k]
-                    y = pt_y[k]
-                    if (filled[t] and throat_level[t] != level) or water[y] or trapped[y]:
-                        continue
-                    seeds[ns] = y
-                    ns += 1
-            else:
-                t = changed_t[i - ncp]
-                for side in range(2):
-                    y = tp[t, side]
-                    if water[y] or trapped[y]:
-                        continue
-                    seeds[ns] = y
-                    ns += 1
+        for i in range(ncp):
+            p = changed_p[i]
+            lp = lvl[p]
+            lvl[p] = NO_LEVEL
+            for k in range(pt_ptr[p], pt_ptr[p + 1]):
+                t = pt_t[k]
+                y = pt_y[k]
+                if (filled[t] and throat_level[t] != level) or water[y] or trapped[y] \
+                        or lvl[y] <= lp:
+                    continue
+                seeds[ns] = y
+                ns += 1
+        for i in range(nct):
+            t = changed_t[i]
+            y, z = tp[t, 0], tp[t, 1]
+            if water[y] or trapped[y] or water[z] or trapped[z]:
+                continue        # (a pore filled in this level: seeded above)
+            if lvl[y] < lvl[z]:
+                y = z
+            elif lvl[y] == lvl[z]:
+                continue
+            seeds[ns] = y
+            ns += 1
         if ns:
             stamp += 1
             n_expanded += _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y,

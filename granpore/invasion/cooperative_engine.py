@@ -80,11 +80,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     geometry.check(network, conv.advancing_angle_deg, mech)
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
     t_open = throat_open(network)
-    bthr = np.full((network.n_throats, 2), -np.inf)
-    ot = np.flatnonzero(t_open)
-    for s in (0, 1):
-        bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
     tab = _engine_tables(geometry, network)
+    bthr = _body_thresholds(network, conv, tab)
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
@@ -94,7 +91,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
                 tab["dst"], tab["dse"], tab["t_kd"], tab["kc_ts"], tab["ce_ts"],
-                geometry.kb, "b" in mech and tab["any_b"], "c" in mech, "d" in mech, water0,
+                tab["c_side"], geometry.kb, "b" in mech and tab["any_b"], "c" in mech,
+                "d" in mech, water0,
                 network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
                 network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
@@ -135,6 +133,20 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                            kappa_initial=kappa_initial, initial_wet=lev < 0,
                            initial_angle_deg=receding_angle_deg,
                            trap_point=trap_level)
+
+
+def _body_thresholds(network: PoreNetwork, conv: Convention, tab: dict) -> np.ndarray:
+    """(T, 2) body threshold kappa [1/m] of filling each throat's side-s pore through it
+    (-inf: closed throat), computed once per convention and kept with the engine tables."""
+    cache = tab.setdefault("bthr", {})
+    if conv not in cache:
+        tp = network.throat_pores
+        ot = np.flatnonzero(throat_open(network))
+        bthr = np.full((network.n_throats, 2), -np.inf)
+        for s in (0, 1):
+            bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
+        cache[conv] = bthr
+    return cache[conv]
 
 
 def _call(kernel, *args):
@@ -211,6 +223,9 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
         for mm in range(3):
             ce_ts[ok, s, mm] = geometry.edge_id[u, EIDX[FACES[f, mm], f]]
     out["kc_ts"], out["ce_ts"] = kc_ts, ce_ts.astype(IDX)
+    # per throat side, 2 where a corner has a finite kc (most have none: the kernel reads
+    # this byte, not the three kc), the kernel's per-run side state starts from it
+    out["c_side"] = np.where(np.isfinite(kc_ts).any(axis=2), 2, 0).astype(np.uint8)
     t, s, mm = np.nonzero(np.isfinite(kc_ts))
     out["ec_ptr"], order = _csr(ce_ts[t, s, mm], np.arange(t.size), ne)
     t, s, mm = t[order], s[order], mm[order]
