@@ -193,10 +193,10 @@ def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, w
                    connw, water, trapped, top, kb, use_b, use_c, side_st, done_b, m,
                    hk, hv, hi, hpos, nh):
     """Throat t has just become a water face of its side-s pore p (the other side's water got
-    connected, or t filled; t is no self-loop): push p's body candidate through t and the
+    connected, or t filled; t is open and no self-loop): push p's body candidate through t and the
     (c) and (b) candidates of the face ((c): kc_ts and the ring edges ce_ts of the face's
     corners, by throat side)."""
-    if water[p] or trapped[p] or top[p] or not t_open[t]:
+    if water[p] or trapped[p] or top[p]:
         return nh
     st = side_st[t, s]
     if not st & 1:
@@ -260,7 +260,7 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water, fill_leve
             break
         t = ed[k] // 3
         mm = ed[k] % 3
-        if done_d[t, mm] or filled[t] or not wet[ed_o[k]]:
+        if not wet[ed_o[k]] or done_d[t, mm] or filled[t]:
             continue
         if _air_at_start(tp[t, 0], water, fill_level, level) \
                 and _air_at_start(tp[t, 1], water, fill_level, level):
@@ -454,22 +454,40 @@ def _unreached_air(trapped, water, lvl, big):
 
 
 @njit(cache=True)
-def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bucket, nxt,
-                    seen, n_buckets=1024):
+def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=1024):
+    """The fixed keys of the two support trees, per network and convention (int16 classes,
+    log-spaced, n_buckets of them; -inf, i.e. no finite threshold: the first): per pore its
+    largest body threshold over its open throats (the pore tree), and per link (pt_y) the
+    larger kappa of its far pore's key and its throat's largest ring-merger kd (the link
+    tree: the link ends when the far pore fills or the throat closes, whichever comes
+    first). Returns (pore classes, link classes)."""
+    key = _largest_body_threshold(m, tp, t_open, bthr)
+    lo, hi = _log_range(key, np.inf, -np.inf)           # the logs, each once
+    span = hi - lo if hi > lo else 1.0
+    pc = np.empty(m, np.int16)
+    for x in range(m):
+        pc[x] = _log_class(key[x], lo, span, n_buckets)
+    lkd = t_kd.copy()
+    lo, hi = _log_range(lkd, lo, hi)
+    span = hi - lo if hi > lo else 1.0
+    lc = np.empty(pt_y.size, np.int16)
+    for k in range(pt_y.size):
+        lc[k] = _log_class(max(key[pt_y[k]], lkd[pt_t[k]]), lo, span, n_buckets)
+    return pc, lc
+
+
+@njit(cache=True)
+def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, seen,
+                    n_buckets=1024):
     """Initial support levels: the depth of a tree of the air grown from the top pores that
     always extends, next, from the discovered pore expected to stay air longest (smallest
-    body threshold over its faces, in log-spaced buckets: a widest-path tree), so that the
-    pores expected to fill early hang at its leaves and filling them takes no other pore's
-    support; the air it does not reach is the start's trapped air (written to trapped).
-    bucket/nxt/seen: per-pore scratch."""
+    body threshold over its faces: its class `bucket`, `support_classes`; a widest-path
+    tree), so that the pores expected to fill early hang at its leaves and filling them
+    takes no other pore's support; the air it does not reach is the start's trapped air
+    (written to trapped). nxt/seen: per-pore scratch."""
     m = lvl.size
-    key = _largest_body_threshold(m, tp, t_open, bthr)
-    lo, hi = _log_range(key, np.inf, -np.inf)
-    span = hi - lo if hi > lo else 1.0
-    for x in range(m):
-        seen[x] = 0
-        bucket[x] = _log_class(key[x], lo, span, n_buckets)
-    head = np.full(n_buckets, -1, np.int64)
+    seen[:] = 0
+    head = np.full(n_buckets, -1, np.int32)
     big = NO_LEVEL
     cur = n_buckets
     cnt = 0
@@ -502,29 +520,21 @@ def _support_levels(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr, bu
 
 
 @njit(cache=True)
-def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bthr, t_kd,
-                   seen, n_buckets=1024):
+def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, seen, n_buckets=1024):
     """Initial support levels when throats can close (ring merger, (d)): the depth of a
     tree of the air grown from the top pores that always adds, next, the link expected to
-    stay open longest, a link from pore x to pore y through throat t ending when y fills
-    (its largest body threshold) or t closes (its largest ring-merger kd), whichever comes
-    first (the larger kappa; log-spaced buckets: a widest-path tree over the links). So the
-    snap-offs, like the fillings, tend to cut leaves of the tree, and take no other pore's
-    support. The air it does not reach is the start's trapped air (written to trapped).
-    seen: per-pore scratch."""
+    stay open longest (its class `lclass`, `support_classes`: a widest-path tree over the
+    links). So the snap-offs, like the fillings, tend to cut leaves of the tree, and take
+    no other pore's support. The air it does not reach is the start's trapped air (written
+    to trapped). seen: per-pore scratch."""
     m = lvl.size
-    key = _largest_body_threshold(m, tp, t_open, bthr)
-    lo, hi = _log_range(key, np.inf, -np.inf)           # the logs, each once
-    lkd = t_kd.copy()
-    lo, hi = _log_range(lkd, lo, hi)
-    span = hi - lo if hi > lo else 1.0
     seen[:] = 0
     ne = pt_y.size
     enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
     elvl = np.empty(ne, np.int32)   # the level each would give its pore
     big = NO_LEVEL
     lvl[:] = big
-    head = np.full(n_buckets, -1, np.int64)     # bucket -> first waiting link
+    head = np.full(n_buckets, -1, np.int32)     # bucket -> first waiting link
     cur = n_buckets                             # the lowest bucket that may hold one
     cnt = 0
     for x0 in range(m + 1):
@@ -558,7 +568,7 @@ def _support_links(lvl, trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y, bth
                 y = pt_y[k]
                 if seen[y] or water[y]:
                     continue
-                b = _log_class(max(key[y], lkd[pt_t[k]]), lo, span, n_buckets)
+                b = lclass[k]
                 elvl[k] = lvl[x] + 1
                 _bucket_push(head, enxt, k, b)
                 cur = min(cur, b)
@@ -601,8 +611,8 @@ def _start_water(water, bottom, pt_ptr, pt_y, connw, queue):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, t_kd, kc_ts, ce_ts, c_side,
-                    kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
+                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, s_pore, s_link, kc_ts, ce_ts,
+                    c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -624,11 +634,10 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     _start_water(water, bottom, pt_ptr, pt_y, connw, per_pore[4])
     # the support tree of the air, and the air it does not reach: trapped at the start
     if use_d:
-        _support_links(per_pore[0], trapped, water, top, tp, t_open, pt_ptr, pt_t, pt_y,
-                       bthr, t_kd, per_pore[5])
+        _support_links(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_link, per_pore[5])
     else:
-        _support_levels(per_pore[0], trapped, water, top, tp, t_open, pt_ptr, pt_y, bthr,
-                        per_pore[6], per_pore[4], per_pore[5])
+        _support_levels(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_pore, per_pore[4],
+                        per_pore[5])
     per_pore[1] = 0
     per_pore[2] = 0
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
@@ -729,7 +738,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     #                       have been passed (one that becomes available later: the heap)
     for t in range(nt):              # the start: every face with connected water behind it
         for s in range(2):
-            if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1]:
+            if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1] and t_open[t]:
                 nh = _on_face_water(t, s, tp[t, s], tp, t_open, bthr, tu2, tf2, uthroat,
                                     kc_ts, ce_ts, wet, filled, connw, water, trapped, top, kb,
                                     use_b, use_c, side_st, done_b, m, hk, hv, hi,

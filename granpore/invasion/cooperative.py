@@ -289,6 +289,13 @@ class CooperativeGeometry:
     _ARRAYS = ("unit_pore", "edge_id", "edge_kappa_max", "unit_throat", "throat_unit",
                "throat_face", "kb", "kc", "kd", "unit_x", "unit_r")
 
+    def __getstate__(self) -> dict:
+        """Pickled (to a dask worker, say) without the engine's cached tables: they are
+        per network, rebuilt where the geometry is used."""
+        state = self.__dict__.copy()
+        state.pop("_engine_tables", None)
+        return state
+
     def save(self, path) -> Path:
         """Write to an .npz (the arrays and, as JSON text, the angle, the mechanisms, the
         network's size and the timings), through a temporary name; the ring families are

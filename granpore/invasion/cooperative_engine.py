@@ -7,6 +7,7 @@ engine). Units: Pc [Pa], kappa = Pc / gamma [1/m], volumes [m^3].
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import asdict
 
 import numpy as np
@@ -78,10 +79,9 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     from .graph import topology
 
     geometry.check(network, conv.advancing_angle_deg, mech)
-    tp = np.ascontiguousarray(network.throat_pores, np.int64)
-    t_open = throat_open(network)
     tab = _engine_tables(geometry, network)
-    bthr = _body_thresholds(network, conv, tab)
+    tp, t_open = tab["tp"], tab["t_open"]
+    bthr, s_pore, s_link = _convention_tables(network, conv, tab)
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
@@ -90,7 +90,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
-                tab["dst"], tab["dse"], tab["t_kd"], tab["kc_ts"], tab["ce_ts"],
+                tab["dst"], tab["dse"], s_pore, s_link, tab["kc_ts"], tab["ce_ts"],
                 tab["c_side"], geometry.kb, "b" in mech and tab["any_b"], "c" in mech,
                 "d" in mech, water0,
                 network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
@@ -135,17 +135,23 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                            trap_point=trap_level)
 
 
-def _body_thresholds(network: PoreNetwork, conv: Convention, tab: dict) -> np.ndarray:
-    """(T, 2) body threshold kappa [1/m] of filling each throat's side-s pore through it
-    (-inf: closed throat), computed once per convention and kept with the engine tables."""
-    cache = tab.setdefault("bthr", {})
+def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
+    """The kernel's tables of one network and convention, computed once per convention and
+    kept with the engine tables: (T, 2) body threshold kappa [1/m] of filling each
+    throat's side-s pore through it (-inf: closed throat), and the fixed keys of the
+    support trees (`_coop_engine.support_classes`: per pore and per link)."""
+    from ._coop_engine import support_classes
+
+    cache = tab.setdefault("by_convention", {})
     if conv not in cache:
-        tp = network.throat_pores
-        ot = np.flatnonzero(throat_open(network))
+        tp, t_open = network.throat_pores, tab["t_open"]
+        ot = np.flatnonzero(t_open)
         bthr = np.full((network.n_throats, 2), -np.inf)
         for s in (0, 1):
             bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
-        cache[conv] = bthr
+        s_pore, s_link = support_classes(network.n_pores, tab["tp"], t_open, bthr,
+                                         tab["t_kd"], tab["pt_t"], tab["pt_y"])
+        cache[conv] = (bthr, s_pore, s_link)
     return cache[conv]
 
 
@@ -177,12 +183,13 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     edge is the ring edge of that corner of throat t's face on side s; with the pore on that
     side and kc), (d) as t * 3 + corner of open throats (the edge is one of the two face edges
     at that corner of throat t's face; with the other one, kd and the corner's rank in the
-    sweep, in rising rank), and the corners in falling kd with their two face edges."""
+    sweep, in rising rank), and the corners in falling kd with their two face edges. Kept for
+    the network they were built for (the same object; another one rebuilds them)."""
     from ._coop_engine import EIDX, FACES
 
     cached = getattr(geometry, "_engine_tables", None)
-    if cached is not None:
-        return cached
+    if cached is not None and cached[0]() is network:
+        return cached[1]
     m, nt = network.n_pores, network.n_throats
     big = np.iinfo(IDX).max
     if max(3 * m + nt, 6 * nt, 6 * geometry.unit_pore.size) >= big:
@@ -190,7 +197,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
                          f"32-bit indices allow 3 x pores + throats, 6 x throats and 6 x units "
                          f"below {big}")
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
-    out = {"tp": np.ascontiguousarray(tp, IDX)}
+    out = {"tp": np.ascontiguousarray(tp, IDX), "t_open": throat_open(network)}
     for key, a in (("uthroat", geometry.unit_throat), ("tunit", geometry.throat_unit),
                    ("tface", geometry.throat_face), ("eid", geometry.edge_id)):
         out[key] = np.ascontiguousarray(a, IDX)
@@ -271,5 +278,5 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], IDX)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
     out["ed_r"] = np.ascontiguousarray(rank[order], IDX)
-    geometry._engine_tables = out
+    geometry._engine_tables = (weakref.ref(network), out)    # (another network: rebuilt)
     return out

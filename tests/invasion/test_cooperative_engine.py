@@ -4,6 +4,9 @@ engine; lattices; invariants of the curves; the API's checks."""
 
 from __future__ import annotations
 
+import dataclasses
+import pickle
+
 import numpy as np
 import pytest
 
@@ -112,6 +115,26 @@ def test_mechanisms_off_through_the_kernel_is_todays_curve(main):
     off = imbibition(net, initial=dr, cooperative="none")
     np.testing.assert_array_equal(off.saturation, base.saturation)
     np.testing.assert_array_equal(off.pc, base.pc)
+
+
+def test_engine_tables_follow_the_network_and_stay_out_of_pickles(small):
+    # the engine keeps its tables (adjacency, body thresholds per convention, support keys)
+    # with the geometry; another network of the same size, here with smaller pores (so
+    # other body thresholds), must not run on them, and a pickled geometry carries none
+    pk, net = small
+    g = cooperative_geometry(net, pk)
+    a = imbibition(net, cooperative="all", geometry=g)
+    other = dataclasses.replace(net, pore_radius=0.8 * net.pore_radius)
+    b = imbibition(other, cooperative="all", geometry=g)
+    g2 = pickle.loads(pickle.dumps(g))
+    assert "_engine_tables" in vars(g) and "_engine_tables" not in vars(g2)
+    fresh = imbibition(other, cooperative="all", geometry=g2)
+    assert not np.array_equal(a.pc, b.pc)
+    np.testing.assert_array_equal(b.pc, fresh.pc)
+    np.testing.assert_array_equal(b.saturation, fresh.saturation)
+    np.testing.assert_array_equal(b.phase_water, fresh.phase_water)
+    # and back on the first network: its own curve again
+    np.testing.assert_array_equal(imbibition(net, cooperative="all", geometry=g).pc, a.pc)
 
 
 @pytest.mark.parametrize("kind", ["sc", "fcc"])
