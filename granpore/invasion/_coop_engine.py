@@ -247,20 +247,24 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, tr
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water, fill_level, level,
-                   wet, done_d, dptr, m, hk, hv, hi, hpos, nh):
+def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level, level, wet, done_d,
+                   dptr, m, hk, hv, hi, hpos, nh):
     """Edge g has just got a ring: offer to the heap (item 3 m + t) the ring-merger corners it
-    makes available that the sweep in falling kd has passed (listed in ed as t * 3 + corner,
-    open throats and finite kd only, with the corner's other face edge, kd and sweep rank,
-    in rising rank: the passed ones, rank below dptr, come first). Available: both face edges
-    at the corner wet, both pores air at the level's start, the throat not filled. The sweep
-    tests the corners it has not passed itself, when it reaches them."""
-    for k in range(ed_ptr[g], ed_ptr[g + 1]):
-        if ed_r[k] >= dptr:
+    makes available that the sweep in falling kd has passed (ed: records (sweep rank,
+    t * 3 + corner, the corner's other face edge) of open throats and finite kd, in rising
+    rank, so the passed ones, rank below dptr, come first; ed_ptr: per edge its first record
+    and the rank of that record; ed_k: kd). Available: both face edges at the corner wet,
+    both pores air at the level's start, the throat not filled. The sweep tests the corners
+    it has not passed itself, when it reaches them."""
+    if ed_ptr[g, 1] >= dptr:                 # none of its corners passed yet
+        return nh
+    for k in range(ed_ptr[g, 0], ed_ptr[g + 1, 0]):
+        if ed[k, 0] >= dptr:
             break
-        t = ed[k] // 3
-        mm = ed[k] % 3
-        if not wet[ed_o[k]] or done_d[t, mm] or filled[t]:
+        code = ed[k, 1]
+        t = code // 3
+        mm = code % 3
+        if not wet[ed[k, 2]] or done_d[t, mm] or filled[t]:
             continue
         if _air_at_start(tp[t, 0], water, fill_level, level) \
                 and _air_at_start(tp[t, 1], water, fill_level, level):
@@ -611,7 +615,7 @@ def _start_water(water, bottom, pt_ptr, pt_y, connw, queue):
 @njit(cache=True)
 def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst, dse, s_pore, s_link, kc_ts, ce_ts,
+                    ed_ptr, ed, ed_k, dsk, dst, dse, s_pore, s_link, kc_ts, ce_ts,
                     c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
     """Run the cooperative imbibition; see the module docstring.
 
@@ -677,7 +681,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
         tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst,
+        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_k, dsk, dst,
         dse, kc_ts, ce_ts, kb,
         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
         trap_level, fill_level, pore_kind, throat_level,
@@ -689,7 +693,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
 
 @njit(cache=True)
 def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
-         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_o, ed_k, ed_r, dsk, dst,
+         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_k, dsk, dst,
          dse, kc_ts, ce_ts, kb,
          use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
          trap_level, fill_level, pore_kind, throat_level,
@@ -706,8 +710,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
     uthroat, tunit, tface = borrowed(uthroat), borrowed(tunit), borrowed(tface)
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
-    ed_ptr, ed, ed_o, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_o), borrowed(ed_k)
-    ed_r, dsk, dst, dse = borrowed(ed_r), borrowed(dsk), borrowed(dst), borrowed(dse)
+    ed_ptr, ed, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_k)
+    dsk, dst, dse = borrowed(dsk), borrowed(dst), borrowed(dse)
     kc_ts, ce_ts, kb = borrowed(kc_ts), borrowed(ce_ts), borrowed(kb)
     top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
     water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
@@ -862,9 +866,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                                       water, trapped, top, side_st, m, hk, hv, hi, hpos,
                                       nh)
                 if use_d:
-                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_o, ed_k, ed_r, tp, filled, water,
-                                        fill_level, level, wet, done_d, dptr, m, hk,
-                                        hv, hi, hpos, nh)
+                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level,
+                                        level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
         n_restash += nst
         for i in range(nst):

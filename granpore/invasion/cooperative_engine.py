@@ -89,7 +89,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
-                tab["ed_ptr"], tab["ed"], tab["ed_o"], tab["ed_k"], tab["ed_r"], tab["dsk"],
+                tab["ed_ptr"], tab["ed"], tab["ed_k"], tab["dsk"],
                 tab["dst"], tab["dse"], s_pore, s_link, tab["kc_ts"], tab["ce_ts"],
                 tab["c_side"], geometry.kb, "b" in mech and tab["any_b"], "c" in mech,
                 "d" in mech, water0,
@@ -272,11 +272,18 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     rank = np.concatenate([np.tile(rank[kpos[k]:kpos[k + 1]], 2) for k in range(3)])
     key = np.concatenate(keys).astype(np.int64)
     order = np.lexsort((rank, key))
-    out["ed_ptr"] = np.zeros(ne + 1, IDX)
-    np.cumsum(np.bincount(key, minlength=ne), out=out["ed_ptr"][1:])
-    out["ed"] = np.ascontiguousarray(np.concatenate(codes)[order], IDX)
-    out["ed_o"] = np.ascontiguousarray(np.concatenate(other)[order], IDX)
+    # records (rank, t * 3 + corner, other edge) in one row: the kernel reads them together;
+    # per edge its first record and that record's rank (an edge whose first corner the sweep
+    # has not passed is skipped at once; no corner: rank above every rank)
+    ptr = np.zeros(ne + 1, np.int64)
+    np.cumsum(np.bincount(key, minlength=ne), out=ptr[1:])
+    rank = rank[order]
+    first = np.full(ne + 1, np.iinfo(IDX).max, np.int64)
+    has = ptr[1:] > ptr[:-1]
+    first[:-1][has] = rank[ptr[:-1][has]]
+    out["ed_ptr"] = np.ascontiguousarray(np.stack([ptr, first], 1), IDX)
+    out["ed"] = np.ascontiguousarray(np.stack([rank, np.concatenate(codes)[order],
+                                               np.concatenate(other)[order]], 1), IDX)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
-    out["ed_r"] = np.ascontiguousarray(rank[order], IDX)
     geometry._engine_tables = (weakref.ref(network), out)    # (another network: rebuilt)
     return out
