@@ -266,10 +266,17 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level, level, we
         mm = code % 3
         if not wet[ed[k, 2]] or done_d[t, mm] or filled[t]:
             continue
-        if _air_at_start(tp[t, 0], water, fill_level, level) \
-                and _air_at_start(tp[t, 1], water, fill_level, level):
-            done_d[t, mm] = True          # both its edges may get wet in one event: once
-            nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
+        q0, q1 = tp[t, 0], tp[t, 1]
+        if water[q0] or water[q1]:
+            # air at the level's start only if filled in it, and then the throat can close
+            # only at the level's own kappa (a passed corner's kd is at or above it; above,
+            # it would wait for the next level and be invalid there)
+            if ed_k[k] != -hk[hk.size - 1] or not (
+                    _air_at_start(q0, water, fill_level, level)
+                    and _air_at_start(q1, water, fill_level, level)):
+                continue
+        done_d[t, mm] = True              # both its edges may get wet in one event: once
+        nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
     return nh
 
 
