@@ -72,6 +72,7 @@ EFACES = np.array([[f for f in range(4) if f not in e] for e in EDGES], dtype=np
 
 BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 NO_LEVEL = np.iinfo(np.int32).max   # the support level of water and trapped air
+UNSEEN = NO_LEVEL - 1               # air the support tree has not reached (yet)
 
 
 @njit(cache=True, inline="always")
@@ -458,10 +459,20 @@ def _bucket_push(head, nxt, item, b):
 
 
 @njit(cache=True, inline="always")
-def _unreached_air(trapped, water, lvl, big):
-    """The start's trapped air: the air the support tree did not reach (level big)."""
+def _unseen_air(lvl, water):
+    """The support trees' start: water at NO_LEVEL, air UNSEEN (one read tells both)."""
     for x in range(water.size):
-        trapped[x] = not water[x] and lvl[x] == big
+        lvl[x] = NO_LEVEL if water[x] else UNSEEN
+
+
+@njit(cache=True, inline="always")
+def _unreached_air(trapped, lvl):
+    """The start's trapped air: the air the support tree did not reach (still UNSEEN; its
+    level becomes NO_LEVEL)."""
+    for x in range(lvl.size):
+        trapped[x] = lvl[x] == UNSEEN
+        if trapped[x]:
+            lvl[x] = NO_LEVEL
 
 
 @njit(cache=True)
@@ -488,25 +499,21 @@ def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=1024):
 
 
 @njit(cache=True)
-def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, seen,
-                    n_buckets=1024):
+def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_buckets=1024):
     """Initial support levels: the depth of a tree of the air grown from the top pores that
     always extends, next, from the discovered pore expected to stay air longest (smallest
     body threshold over its faces: its class `bucket`, `support_classes`; a widest-path
     tree), so that the pores expected to fill early hang at its leaves and filling them
     takes no other pore's support; the air it does not reach is the start's trapped air
-    (written to trapped). nxt/seen: per-pore scratch."""
+    (written to trapped). nxt: per-pore scratch."""
     m = lvl.size
-    seen[:] = 0
+    _unseen_air(lvl, water)
     head = np.full(n_buckets, -1, np.int32)
-    big = NO_LEVEL
     cur = n_buckets
     cnt = 0
     for x in range(m):
-        lvl[x] = big
         if top[x] and not water[x]:
             lvl[x] = 0
-            seen[x] = 1
             b = bucket[x]
             _bucket_push(head, nxt, x, b)
             cur = min(cur, b)
@@ -519,32 +526,29 @@ def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, seen,
         cnt -= 1
         for k in range(pt_ptr[x], pt_ptr[x + 1]):
             y = pt_y[k]
-            if seen[y] or water[y]:
+            if lvl[y] != UNSEEN:
                 continue
-            seen[y] = 1
             lvl[y] = lvl[x] + 1
             b = bucket[y]
             _bucket_push(head, nxt, y, b)
             cur = min(cur, b)
             cnt += 1
-    _unreached_air(trapped, water, lvl, big)
+    _unreached_air(trapped, lvl)
 
 
 @njit(cache=True)
-def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, seen, n_buckets=1024):
+def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=1024):
     """Initial support levels when throats can close (ring merger, (d)): the depth of a
     tree of the air grown from the top pores that always adds, next, the link expected to
     stay open longest (its class `lclass`, `support_classes`: a widest-path tree over the
     links). So the snap-offs, like the fillings, tend to cut leaves of the tree, and take
     no other pore's support. The air it does not reach is the start's trapped air (written
-    to trapped). seen: per-pore scratch."""
+    to trapped)."""
     m = lvl.size
-    seen[:] = 0
+    _unseen_air(lvl, water)
     ne = pt_y.size
     enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
     elvl = np.empty(ne, np.int32)   # the level each would give its pore
-    big = NO_LEVEL
-    lvl[:] = big
     head = np.full(n_buckets, -1, np.int32)     # bucket -> first waiting link
     cur = n_buckets                             # the lowest bucket that may hold one
     cnt = 0
@@ -553,7 +557,6 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, seen, n_bucke
         if x0 < m:
             if not top[x0] or water[x0]:
                 continue
-            seen[x0] = 1
             lvl[x0] = 0
             todo = x0
         else:
@@ -568,23 +571,22 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, seen, n_bucke
                 head[cur] = enxt[k]
                 cnt -= 1
                 y = pt_y[k]
-                if seen[y] or water[y]:
+                if lvl[y] != UNSEEN:
                     continue
-                seen[y] = 1
                 lvl[y] = elvl[k]
                 todo = y
             x = todo
             todo = -1
             for k in range(pt_ptr[x], pt_ptr[x + 1]):    # x's links to air not yet joined
                 y = pt_y[k]
-                if seen[y] or water[y]:
+                if lvl[y] != UNSEEN:
                     continue
                 b = lclass[k]
                 elvl[k] = lvl[x] + 1
                 _bucket_push(head, enxt, k, b)
                 cur = min(cur, b)
                 cnt += 1
-    _unreached_air(trapped, water, lvl, big)
+    _unreached_air(trapped, lvl)
 
 
 @njit(cache=True, inline="always")
@@ -645,10 +647,9 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     _start_water(water, bottom, pt_ptr, pt_y, connw, per_pore[4])
     # the support tree of the air, and the air it does not reach: trapped at the start
     if use_d:
-        _support_links(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_link, per_pore[5])
+        _support_links(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_link)
     else:
-        _support_levels(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_pore, per_pore[4],
-                        per_pore[5])
+        _support_levels(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_pore, per_pore[4])
     per_pore[1] = 0
     per_pore[2] = 0
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
