@@ -38,9 +38,15 @@ takes nobody's support. With ring merger (d), whose snap-offs cut links inside t
 tree is grown over the links instead, always adding the link expected to stay open longest
 (until its far pore fills or its throat closes, whichever comes first), so that snap-offs
 too tend to cut leaves (trapping steps at 40,000 spheres, main imbibition: 2.5 M -> 0.49
-M). After each level, the air neighbours of what changed (pores filled, throats closed) are
-checked; a pore that has lost its support passes the check on to its neighbours of higher
-level (a worklist), and the pores left unsupported are resolved exactly: each of their
+M). The trees' keys (log classes per pore and per link) are fixed per network and
+convention (`support_classes`, computed once with the body thresholds). After each level,
+the air neighbours of what changed are checked, only those of higher level than the pore
+that filled (or, for a closed throat, its higher-level side): a pore is supported only from
+below, so no other can have lost its support there (trapping steps in primary imbibition
+with (c) at 4000 spheres: 66k -> 40k). Water and trapped air carry level NO_LEVEL, so the
+support test reads one table. A pore that has lost its support passes the check on to its
+neighbours of higher level (a worklist), and the pores left unsupported are resolved
+exactly: each of their
 pieces is searched breadth first through unsupported pores only, until it meets a supported
 pore (its pores get new levels, breadth first from there) or runs out (a trapped piece).
 Cost: a few checks per event plus the unsupported pores, so the run is O(N log N) in
@@ -50,8 +56,12 @@ Implementation. `cooperative_run` allocates every buffer at its final size (the 
 each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of
 them (`granpore._numba.borrowed`): the helpers below take many arrays, and numba's atomic
 reference counting of those arguments took a third of the run before. The (c) criteria are
-read by throat side (kc and ring edge of each face corner, contiguous), the per-edge (c)
-and (d) lists carry what their tests read (pore, partner edge, threshold), and the trapping
+read by throat side (kc and ring edge of each face corner, contiguous) behind one state byte
+per throat side (body offered, has a finite kc, each corner's (c) offered: most sides have
+no (c) corner, and the byte spares reading their three NaN), the per-edge (c) lists carry
+what their tests read (pore, threshold), the (d) lists are records (rank, corner, partner
+edge) behind a per-edge header (first record and its rank, so an edge whose corners the
+sweep has not reached is skipped at once), and the trapping
 walks an open-throat adjacency with the pore across each throat. Every index array is
 32-bit (`cooperative_engine.IDX`; the driver checks the sizes): the run is bound by memory
 traffic, and halving it made the runs 10-15 % faster.
@@ -282,7 +292,7 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level, level, we
 
 
 @njit(cache=True, inline="always")
-def _supported(x, lvl, water, trapped, top, umark, stamp, pt_ptr, pt_y, air_cut):
+def _supported(x, lvl, umark, stamp, pt_ptr, pt_y, air_cut):
     """Whether air pore x keeps its support: it is a top pore, or an open air link leads to
     an air pore of lower support level that has not lost its own support this level."""
     lx = lvl[x]
@@ -298,7 +308,7 @@ def _supported(x, lvl, water, trapped, top, umark, stamp, pt_ptr, pt_y, air_cut)
 
 
 @njit(cache=True, inline="always")
-def _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y, air_cut, umark, vmark,
+def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, vmark,
                  res, inq, wq, uq, bq, stamp, trap_level, level):
     """Mark the air pieces that this level's changes cut off from the top reservoir, keeping
     the support levels (see the module docstring). seeds: the air pores whose support the
@@ -324,7 +334,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y, air_cut, uma
         if water[x] or trapped[x] or umark[x] == stamp:
             continue
         steps += 1
-        if _supported(x, lvl, water, trapped, top, umark, stamp, pt_ptr, pt_y, air_cut):
+        if _supported(x, lvl, umark, stamp, pt_ptr, pt_y, air_cut):
             continue
         umark[x] = stamp
         uq[nu] = x
@@ -908,7 +918,7 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             ns += 1
         if ns:
             stamp += 1
-            n_expanded += _trap_repair(seeds, ns, lvl, water, trapped, top, pt_ptr, pt_y,
+            n_expanded += _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y,
                                        air_cut, umark, vmark, res, in_queue, wq, uq, bq,
                                        stamp, trap_level, level)
         lev_k[nlev] = kap
