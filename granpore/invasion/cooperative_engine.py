@@ -98,29 +98,28 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
     fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
-    m = network.n_pores
     vint = float(network.pore_volume[intl].sum())
     run = np.minimum.accumulate(np.concatenate(
         [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
     pc = run * gamma
     sat = lev_s / vint if vint > 0 else np.zeros_like(lev_s)
     s0 = float(network.pore_volume[intl & water0].sum() / vint) if vint > 0 else 0.0
-    pore_pc = np.full(m, np.nan)
-    hit = fill_level >= 0
-    pore_pc[hit] = pc[fill_level[hit]]
-    kinds = np.bincount(kind[hit], minlength=3)
-    snap = (throat_level >= 0) & ~water[tp[:, 0]] & ~water[tp[:, 1]]
-    stats = {"n_events": int(lev_k.size), "n_invaded": int(hit.sum()),
+    pore_pc = np.append(pc, np.nan)[fill_level]           # never filled (-1): NaN
+    kinds = np.bincount(kind + 1, minlength=4)[1:]         # (kind -1: not filled)
+    closed = np.flatnonzero(throat_level >= 0)
+    snap = np.zeros(network.n_throats, bool)               # closed with air on both sides
+    snap[closed] = ~water[tp[closed, 0]] & ~water[tp[closed, 1]]
+    stats = {"n_events": int(lev_k.size), "n_invaded": int(kinds.sum()),
              "cooperative": mechanisms_label(mech), "filled_by_body": int(kinds[0]),
              "filled_by_b": int(kinds[1]), "filled_by_c": int(kinds[2]),
-             "throats_closed": int((throat_level >= 0).sum()), "snap_off": int(snap.sum()),
+             "throats_closed": int(closed.size), "snap_off": int(snap.sum()),
              "heap_pushes": int(n_push), "trap_search_steps": int(n_exp),
              "restarts": 0}
     curve = Curve(
         process=name, pc=np.ascontiguousarray(pc), saturation=np.ascontiguousarray(sat),
         phase_water=water, trapped_water=water & ~connw, trapped_air=trapped & ~water,
         gamma=gamma, preset=conv.name, convention_spec=asdict(conv), direction="imbibition",
-        protocol="event", pore_pc=pore_pc, pore_event=np.where(hit, fill_level, -1),
+        protocol="event", pore_pc=pore_pc, pore_event=fill_level,
         initial_water=np.ascontiguousarray(water0, bool).copy(), s_initial=s0,
         pc_start=pc_start, stats=stats, throat_water=snap,
         graph=(topo, t_open[topo.throat]))
