@@ -154,7 +154,7 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
 * Cost (benchmarks/cooperative.py, 4000 spheres): the geometry about 7 network builds
   (once per network and angle; a merged network reuses its unit network's); the engine
-  1.1-1.4 times today's main imbibition (every mechanism set), 2.1-3.0 times its primary
+  1.1-1.5 times today's main imbibition (every mechanism set), 2.1-3.0 times its primary
   imbibition, and 2.2-4.1 times on merged pores in primary imbibition (about 1 us per
   level, nearly all cache misses on the per-pore and per-throat tables, where today's
   reverse-time union-find spends about 0.3 us per unit); the aim was 2x.
