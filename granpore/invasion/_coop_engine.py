@@ -46,11 +46,10 @@ below, so no other can have lost its support there (trapping steps in primary im
 with (c) at 4000 spheres: 66k -> 40k). Water and trapped air carry level NO_LEVEL, so the
 support test reads one table. A pore that has lost its support passes the check on to its
 neighbours of higher level (a worklist), and the pores left unsupported are resolved
-exactly: each of their
-pieces is searched breadth first through unsupported pores only, until it meets a supported
-pore (its pores get new levels, breadth first from there) or runs out (a trapped piece).
-Cost: a few checks per event plus the unsupported pores, so the run is O(N log N) in
-practice (the heap).
+exactly: each of their pieces is searched breadth first through unsupported pores only,
+until it meets a supported pore (its pores get new levels, breadth first from there) or
+runs out (a trapped piece). Cost: a few checks per event plus the unsupported pores, so the
+run is O(N log N) in practice (the heap).
 
 Implementation. `cooperative_run` allocates every buffer at its final size (the heap holds
 each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of
@@ -61,10 +60,10 @@ per throat side (body offered, has a finite kc, each corner's (c) offered: most 
 no (c) corner, and the byte spares reading their three NaN), the per-edge (c) lists carry
 what their tests read (pore, threshold), the (d) lists are records (rank, corner, partner
 edge) behind a per-edge header (first record and its rank, so an edge whose corners the
-sweep has not reached is skipped at once), and the trapping
-walks an open-throat adjacency with the pore across each throat. Every index array is
-32-bit (`cooperative_engine.IDX`; the driver checks the sizes): the run is bound by memory
-traffic, and halving it made the runs 10-15 % faster.
+sweep has not reached is skipped at once), and the trapping walks an open-throat adjacency
+with the pore across each throat. Every index array is 32-bit (`cooperative_engine.IDX`;
+the driver checks the sizes): the run is bound by memory traffic, and halving it made the
+runs 10-15 % faster.
 """
 
 from __future__ import annotations
@@ -83,6 +82,7 @@ EFACES = np.array([[f for f in range(4) if f not in e] for e in EDGES], dtype=np
 BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 NO_LEVEL = np.iinfo(np.int32).max   # the support level of water and trapped air
 UNSEEN = NO_LEVEL - 1               # air the support tree has not reached (yet)
+N_CLASSES = 1024                    # log-spaced key classes of the support trees
 
 
 @njit(cache=True, inline="always")
@@ -486,7 +486,7 @@ def _unreached_air(trapped, lvl):
 
 
 @njit(cache=True)
-def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=1024):
+def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=N_CLASSES):
     """The fixed keys of the two support trees, per network and convention (int16 classes,
     log-spaced, n_buckets of them; -inf, i.e. no finite threshold: the first): per pore its
     largest body threshold over its open throats (the pore tree), and per link (pt_y) the
@@ -509,7 +509,7 @@ def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=1024):
 
 
 @njit(cache=True)
-def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_buckets=1024):
+def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_buckets=N_CLASSES):
     """Initial support levels: the depth of a tree of the air grown from the top pores that
     always extends, next, from the discovered pore expected to stay air longest (smallest
     body threshold over its faces: its class `bucket`, `support_classes`; a widest-path
@@ -547,7 +547,7 @@ def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_bucke
 
 
 @njit(cache=True)
-def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=1024):
+def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_CLASSES):
     """Initial support levels when throats can close (ring merger, (d)): the depth of a
     tree of the air grown from the top pores that always adds, next, the link expected to
     stay open longest (its class `lclass`, `support_classes`: a widest-path tree over the
@@ -908,8 +908,8 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
         for i in range(nct):
             t = changed_t[i]
             y, z = tp[t, 0], tp[t, 1]
-            if water[y] or trapped[y] or water[z] or trapped[z]:
-                continue        # (a pore filled in this level: seeded above)
+            if lvl[y] == NO_LEVEL or lvl[z] == NO_LEVEL:
+                continue        # water or trapped air (a pore filled in this level: above)
             if lvl[y] < lvl[z]:
                 y = z
             elif lvl[y] == lvl[z]:

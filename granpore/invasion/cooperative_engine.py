@@ -85,7 +85,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
-    out = _call(cooperative_run, tab["tp"], t_open, bthr, tab["pt_ptr"], tab["pt_t"],
+    out = _call(cooperative_run, tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
@@ -270,12 +270,12 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     kpos = np.cumsum([0] + [c.size for c in codes[::2]])
     rank = np.concatenate([np.tile(rank[kpos[k]:kpos[k + 1]], 2) for k in range(3)])
     key = np.concatenate(keys).astype(np.int64)
-    order = np.lexsort((rank, key))
+    by_rank = np.argsort(rank, kind="stable")      # (_csr's stable sort keeps it per edge)
+    ptr, order = _csr(key[by_rank], by_rank, ne)
     # records (rank, t * 3 + corner, other edge) in one row: the kernel reads them together;
     # per edge its first record and that record's rank (an edge whose first corner the sweep
     # has not passed is skipped at once; no corner: rank above every rank)
-    ptr = np.zeros(ne + 1, np.int64)
-    np.cumsum(np.bincount(key, minlength=ne), out=ptr[1:])
+    ptr = ptr.astype(np.int64)
     rank = rank[order]
     first = np.full(ne + 1, np.iinfo(IDX).max, np.int64)
     has = ptr[1:] > ptr[:-1]
