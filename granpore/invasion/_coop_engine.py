@@ -54,16 +54,22 @@ run is O(N log N) in practice (the heap).
 Implementation. `cooperative_run` allocates every buffer at its final size (the heap holds
 each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of
 them (`granpore._numba.borrowed`): the helpers below take many arrays, and numba's atomic
-reference counting of those arguments took a third of the run before. The (c) criteria are
-read by throat side (kc and ring edge of each face corner, contiguous) behind one state byte
-per throat side (body offered, has a finite kc, each corner's (c) offered: most sides have
-no (c) corner, and the byte spares reading their three NaN), the per-edge (c) lists carry
-what their tests read (pore, threshold), the (d) lists are records (rank, corner, partner
-edge) behind a per-edge header (first record and its rank, so an edge whose corners the
-sweep has not reached is skipped at once), and the trapping walks an open-throat adjacency
-with the pore across each throat. Every index array is 32-bit (`cooperative_engine.IDX`;
-the driver checks the sizes): the run is bound by memory traffic, and halving it made the
-runs 10-15 % faster.
+reference counting of those arguments took a third of the run before. The run is bound by
+the latency of loads from tables larger than the core's cache, so what one event reads is
+kept together: a pore's phase is one byte (WATER, TRAPPED, TOP, CONNW: one read where
+three or four tables were), an edge's byte tells whether it has a ring and whether it has
+(c) or (d) lists at all (most edges have none, and their lists' headers are not read),
+each pore lists the edges of its units once (a merged pore's units share most of theirs),
+everything about a throat side is stored by half-edge, in the order of the pore CSR (the
+body threshold, the state byte: body offered, has a finite kc, each corner's (c) offered;
+the (c) kc and ring edges of the face's corners), so the faces a filling opens are read
+from a few contiguous lines, and the water volume after each level is summed once after
+the loop. The per-edge (c) lists carry what their tests read (pore, threshold), the (d)
+lists are records (rank, corner, partner edge) behind a per-edge header (first record and
+its rank, so an edge whose corners the sweep has not reached is skipped at once), and the
+trapping walks the same half-edges. Every index array is 32-bit (`cooperative_engine.IDX`;
+the driver checks the sizes). Laid out so, the runs at 4000 spheres take 0.75-0.9 of the
+time they took with one table per quantity and per-throat-side indexing.
 """
 
 from __future__ import annotations
@@ -83,6 +89,11 @@ BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 NO_LEVEL = np.iinfo(np.int32).max   # the support level of water and trapped air
 UNSEEN = NO_LEVEL - 1               # air the support tree has not reached (yet)
 N_CLASSES = 1024                    # log-spaced key classes of the support trees
+# the bits of a pore's phase byte (one read tells what three or four bool tables would)
+WATER, TRAPPED, TOP, CONNW = 1, 2, 4, 8   # water, trapped air, a top pore, connected water
+# the bits of an edge's byte: it has a ring; it is the ring edge of some (c) corner; it is a
+# face edge of some ring-merger (d) corner (the lists need not be read when it gets wet)
+WET, HAS_C, HAS_D = 1, 2, 4
 
 
 @njit(cache=True, inline="always")
@@ -165,63 +176,63 @@ def _heap_pop(hk, hv, hi, hpos, n):
 
 
 @njit(cache=True, inline="always")
-def _face_water(u, f, p, uthroat, tp, t_open, filled, connw):
+def _face_water(u, f, p, uthroat, tp, t_open, filled, ph):
     """Whether face f of unit u (in pore p) has water behind it: its throat is open and
-    filled, or its other pore holds connected water."""
-    return _throat_water(uthroat[u, f], p, tp, t_open, filled, connw)
+    filled, or its other pore holds connected water (ph: the phase bytes)."""
+    return _throat_water(uthroat[u, f], p, tp, t_open, filled, ph)
 
 
 @njit(cache=True, inline="always")
-def _throat_water(t, p, tp, t_open, filled, connw):
+def _throat_water(t, p, tp, t_open, filled, ph):
     """`_face_water` of the face whose throat is t (-1: none)."""
     if t < 0 or not t_open[t]:
         return False
     if filled[t]:
         return True
     q = tp[t, 1] if tp[t, 0] == p else tp[t, 0]
-    return q != p and connw[q]
+    return q != p and ph[q] & CONNW != 0
 
 
 @njit(cache=True, inline="always")
-def _air_at_start(q, water, fill_level, level):
-    return (not water[q]) or fill_level[q] == level
+def _air_at_start(q, ph, fill_level, level):
+    return ph[q] & WATER == 0 or fill_level[q] == level
 
 
 @njit(cache=True, inline="always")
-def _valid(x, m, water, trapped, filled, tp, fill_level, level):
+def _valid(x, m, ph, filled, tp, fill_level, level):
     """Whether heap item x can still happen: its pore air and not trapped, or its throat open
     to air on both sides (at the level's start) and not filled."""
     if x < 3 * m:
-        p = x % m
-        return not (water[p] or trapped[p])
+        return ph[x % m] & (WATER | TRAPPED) == 0
     t = x - 3 * m
-    return (not filled[t]) and _air_at_start(tp[t, 0], water, fill_level, level) \
-        and _air_at_start(tp[t, 1], water, fill_level, level)
+    return (not filled[t]) and _air_at_start(tp[t, 0], ph, fill_level, level) \
+        and _air_at_start(tp[t, 1], ph, fill_level, level)
 
 
 @njit(cache=True, inline="always")
-def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, wet, filled,
-                   connw, water, trapped, top, kb, use_b, use_c, side_st, done_b, m,
-                   hk, hv, hi, hpos, nh):
-    """Throat t has just become a water face of its side-s pore p (the other side's water got
-    connected, or t filled; t is open and no self-loop): push p's body candidate through t and the
-    (c) and (b) candidates of the face ((c): kc_ts and the ring edges ce_ts of the face's
-    corners, by throat side)."""
-    if water[p] or trapped[p] or top[p]:
+def _on_face_water(h, p, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h, wet,
+                   filled, ph, kb, use_b, use_c, side_st, done_b, m, hk, hv, hi, hpos, nh):
+    """The throat of half-edge h (`pt_t[h]`, into pore p = `pt_y[h]`, its side `pt_s[h]`) has
+    just become a water face of p (the other side's water got connected, or the throat filled;
+    it is open and no self-loop): push p's body candidate through it (pt_b) and the (c) and
+    (b) candidates of the face ((c): kc_h and the ring edges ce_h of the face's corners, by
+    half-edge)."""
+    if ph[p] & (WATER | TRAPPED | TOP):
         return nh
-    st = side_st[t, s]
+    st = side_st[h]
     if not st & 1:
         st |= 1
-        side_st[t, s] = st
-        nh = _offer(hk, hv, hi, hpos, nh, -bthr[t, s], BODY * m + p, m)
+        side_st[h] = st
+        nh = _offer(hk, hv, hi, hpos, nh, -pt_b[h], BODY * m + p, m)
     if use_c and st & 2:
         for mm in range(3):
-            v = kc_ts[t, s, mm]
-            if v == v and not st & (4 << mm) and wet[ce_ts[t, s, mm]]:
+            v = kc_h[h, mm]
+            if v == v and not st & (4 << mm) and wet[ce_h[h, mm]] & WET:
                 st |= 4 << mm
-                side_st[t, s] = st
+                side_st[h] = st
                 nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_C * m + p, m)
     if use_b:
+        t, s = pt_t[h], pt_s[h]
         u, f = tu2[t, s], tf2[t, s]
         if u < 0 or f < 0:
             return nh
@@ -230,35 +241,35 @@ def _on_face_water(t, s, p, tp, t_open, bthr, tu2, tf2, uthroat, kc_ts, ce_ts, w
             g = EFACES[e, 0] if EFACES[e, 0] != f else EFACES[e, 1]
             v = kb[u, e]
             if v == v and not done_b[u, e] and _face_water(u, g, p, uthroat, tp, t_open,
-                                                           filled, connw):
+                                                           filled, ph):
                 done_b[u, e] = True
                 nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_B * m + p, m)
     return nh
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw, water, trapped, top,
-                 side_st, m, hk, hv, hi, hpos, nh):
+def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_st, m, hk, hv,
+                 hi, hpos, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
-    ec as (t * 2 + s) * 3 + corner: the corner of throat t's face on side s, finite kc only,
-    with the pore on that side and kc) where that face already has water behind it."""
+    ec as h * 3 + corner: the corner of the face of half-edge h's throat on the side of its
+    pore, finite kc only, with that pore and kc) where that face already has water behind
+    it."""
     for k in range(ec_ptr[g], ec_ptr[g + 1]):
         p = ec_p[k]
-        if water[p] or trapped[p] or top[p]:
+        if ph[p] & (WATER | TRAPPED | TOP):
             continue
         code = ec[k]
-        t = code // 6
-        s = (code // 3) % 2
+        h = code // 3
         mm = code % 3
-        st = side_st[t, s]
-        if not st & (4 << mm) and _throat_water(t, p, tp, t_open, filled, connw):
-            side_st[t, s] = st | (4 << mm)
+        st = side_st[h]
+        if not st & (4 << mm) and _throat_water(pt_t[h], p, tp, t_open, filled, ph):
+            side_st[h] = st | (4 << mm)
             nh = _offer(hk, hv, hi, hpos, nh, -ec_k[k], KIND_C * m + p, m)
     return nh
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level, level, wet, done_d,
+def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level, level, wet, done_d,
                    dptr, m, hk, hv, hi, hpos, nh):
     """Edge g has just got a ring: offer to the heap (item 3 m + t) the ring-merger corners it
     makes available that the sweep in falling kd has passed (ed: records (sweep rank,
@@ -275,16 +286,16 @@ def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level, level, we
         code = ed[k, 1]
         t = code // 3
         mm = code % 3
-        if not wet[ed[k, 2]] or done_d[t, mm] or filled[t]:
+        if not wet[ed[k, 2]] & WET or done_d[t, mm] or filled[t]:
             continue
         q0, q1 = tp[t, 0], tp[t, 1]
-        if water[q0] or water[q1]:
+        if (ph[q0] | ph[q1]) & WATER:
             # air at the level's start only if filled in it, and then the throat can close
             # only at the level's own kappa (a passed corner's kd is at or above it; above,
             # it would wait for the next level and be invalid there)
             if ed_k[k] != -hk[hk.size - 1] or not (
-                    _air_at_start(q0, water, fill_level, level)
-                    and _air_at_start(q1, water, fill_level, level)):
+                    _air_at_start(q0, ph, fill_level, level)
+                    and _air_at_start(q1, ph, fill_level, level)):
                 continue
         done_d[t, mm] = True              # both its edges may get wet in one event: once
         nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
@@ -308,7 +319,7 @@ def _supported(x, lvl, umark, stamp, pt_ptr, pt_y, air_cut):
 
 
 @njit(cache=True, inline="always")
-def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, vmark,
+def _trap_repair(seeds, ns, lvl, ph, pt_ptr, pt_y, air_cut, umark, vmark,
                  res, inq, wq, uq, bq, stamp, trap_level, level):
     """Mark the air pieces that this level's changes cut off from the top reservoir, keeping
     the support levels (see the module docstring). seeds: the air pores whose support the
@@ -331,7 +342,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, v
         head = (head + 1) % m
         cnt -= 1
         inq[x] = False
-        if water[x] or trapped[x] or umark[x] == stamp:
+        if ph[x] & (WATER | TRAPPED) or umark[x] == stamp:
             continue
         steps += 1
         if _supported(x, lvl, umark, stamp, pt_ptr, pt_y, air_cut):
@@ -344,7 +355,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, v
             if air_cut[k]:
                 continue
             z = pt_y[k]
-            if lvl[z] > lx and not inq[z] and not (water[z] or trapped[z]) \
+            if lvl[z] > lx and not inq[z] and ph[z] & (WATER | TRAPPED) == 0 \
                     and umark[z] != stamp:
                 inq[z] = True
                 wq[(head + cnt) % m] = z
@@ -371,7 +382,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, v
                 if air_cut[k]:
                     continue
                 y = pt_y[k]
-                if water[y] or trapped[y]:
+                if ph[y] & (WATER | TRAPPED):
                     continue
                 if umark[y] != stamp or (vmark[y] == stamp and res[y] == 1):
                     conn = True                      # a supported or connected pore
@@ -387,7 +398,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, v
                 res[x] = 1
             else:
                 res[x] = 2
-                trapped[x] = True
+                ph[x] |= TRAPPED
                 lvl[x] = NO_LEVEL
                 trap_level[x] = level
     # 3. new support levels for the connected ones: breadth first from the supported pores
@@ -401,8 +412,8 @@ def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, v
             if air_cut[k]:
                 continue
             y = pt_y[k]
-            if umark[y] != stamp and not (water[y] or trapped[y]) and (best < 0 or
-                                                                       lvl[y] < best):
+            if umark[y] != stamp and ph[y] & (WATER | TRAPPED) == 0 and (best < 0 or
+                                                                          lvl[y] < best):
                 best = lvl[y]
         if best >= 0:
             lvl[x] = best + 1
@@ -417,7 +428,7 @@ def _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y, air_cut, umark, v
             if air_cut[k]:
                 continue
             z = pt_y[k]
-            if umark[z] == stamp and res[z] == 1 and not water[z]:
+            if umark[z] == stamp and res[z] == 1 and ph[z] & WATER == 0:
                 lvl[z] = lvl[x] + 1
                 umark[z] = 0
                 bq[nb] = z
@@ -600,10 +611,10 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
 
 
 @njit(cache=True, inline="always")
-def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
+def _connect_water(p, ph, pt_ptr, pt_y, out, nout):
     """Make p connected water and spread it over the water pores it links (trapped water
     reconnecting); appends every newly connected pore to out. Returns the new count."""
-    connw[p] = True
+    ph[p] |= CONNW
     start = nout
     out[nout] = p
     nout += 1
@@ -613,29 +624,29 @@ def _connect_water(p, water, connw, pt_ptr, pt_y, out, nout):
         i += 1
         for k in range(pt_ptr[x], pt_ptr[x + 1]):
             y = pt_y[k]
-            if water[y] and not connw[y]:
-                connw[y] = True
+            if ph[y] & (WATER | CONNW) == WATER:
+                ph[y] |= CONNW
                 out[nout] = y
                 nout += 1
     return nout
 
 
 @njit(cache=True)
-def _start_water(water, bottom, pt_ptr, pt_y, connw, queue):
-    """The start: connw the water linked to the bottom reservoir (through water pores and
+def _start_water(ph, bottom, pt_ptr, pt_y, queue):
+    """The start: CONNW the water linked to the bottom reservoir (through water pores and
     open throats; queue: per-pore scratch)."""
-    connw[:] = False
     n = 0
-    for x in range(water.size):
-        if water[x] and bottom[x] and not connw[x]:
-            n = _connect_water(x, water, connw, pt_ptr, pt_y, queue, n)
+    for x in range(ph.size):
+        if bottom[x] and ph[x] & (WATER | CONNW) == WATER:
+            n = _connect_water(x, ph, pt_ptr, pt_y, queue, n)
 
 
 @njit(cache=True)
-def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u,
+def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_k, dsk, dst, dse, s_pore, s_link, kc_ts, ce_ts,
-                    c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
+                    ed_ptr, ed, ed_k, dsk, dst, dse, s_pore, s_link, kc_h, ce_h,
+                    c_side, e_lists, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol,
+                    intl):
     """Run the cooperative imbibition; see the module docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
@@ -646,27 +657,34 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     """
     m = water0.size
     nt = tp.shape[0]
-    water = water0.copy()
     filled = np.zeros(nt, np.bool_)
-    wet = wet0.copy()
-    connw = np.empty(m, np.bool_)
+    wet = e_lists.copy()                       # edge bytes (WET, HAS_C, HAS_D)
+    for g in range(wet.size):
+        if wet0[g]:
+            wet[g] |= WET
     trapped = np.empty(m, np.bool_)
+    ph = np.empty(m, np.uint8)                 # phase bytes (WATER, TRAPPED, TOP, CONNW)
+    for x in range(m):
+        ph[x] = (WATER if water0[x] else 0) | (TOP if top[x] else 0)
     per_pore = np.empty((9, m), np.int32)      # support levels, lost-support and visit
     #                                            stamps, piece states, three queues,
     #                                            changed pores, newly connected pores
-    _start_water(water, bottom, pt_ptr, pt_y, connw, per_pore[4])
+    _start_water(ph, bottom, pt_ptr, pt_y, per_pore[4])
     # the support tree of the air, and the air it does not reach: trapped at the start
     if use_d:
-        _support_links(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_link)
+        _support_links(per_pore[0], trapped, water0, top, pt_ptr, pt_y, s_link)
     else:
-        _support_levels(per_pore[0], trapped, water, top, pt_ptr, pt_y, s_pore, per_pore[4])
+        _support_levels(per_pore[0], trapped, water0, top, pt_ptr, pt_y, s_pore, per_pore[4])
+    for x in range(m):
+        if trapped[x]:
+            ph[x] |= TRAPPED
     per_pore[1] = 0
     per_pore[2] = 0
     trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
     fill_level = np.full(m, -1, np.int32)
     pore_kind = np.full(m, -1, np.int32)
     throat_level = np.full(nt, -1, np.int32)
-    side_st = c_side.copy()      # per throat side: 1 body offered, 2 has (c),
+    side_st = c_side.copy()      # per half-edge (throat side): 1 body offered, 2 has (c),
     #                               4 << corner: that corner's (c) offered
     done_b = np.zeros(kb.shape, np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
@@ -676,7 +694,7 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     # level fills a pore or a throat
     cap = 2 * nt + 1
     if use_c:
-        cap += kc_ts.size
+        cap += kc_h.size
     if use_b:
         cap += kb.size
     if use_d:
@@ -691,97 +709,102 @@ def cooperative_run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, 
     stash_k = np.empty(cap, np.float64)
     stash_v = np.empty(cap, np.int32)
     lev_k = np.empty(m + nt + 1, np.float64)
-    lev_s = np.empty(m + nt + 1, np.float64)
     in_queue = np.zeros(m, np.bool_)
     seeds = np.empty(ns_cap, np.int32)
     changed_t = np.empty(nt, np.int32)
     touched = np.empty(wet0.size, np.int32)
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
-        tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
+        tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat, tunit,
         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_k, dsk, dst,
-        dse, kc_ts, ce_ts, kb,
-        use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
-        trap_level, fill_level, pore_kind, throat_level,
-        side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
+        dse, kc_h, ce_h, kb,
+        use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
+        side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
         per_pore, in_queue, seeds, changed_t, touched, air_cut)
-    return (lev_k[:nlev].copy(), lev_s[:nlev].copy(), water, filled, trapped, connw,
+    water = (ph & WATER) != 0
+    trapped = (ph & TRAPPED) != 0
+    connw = (ph & CONNW) != 0
+    # the internal water volume after each level: the start's, then each level's fillings
+    lev_s = np.zeros(nlev, np.float64)
+    s_vol = 0.0
+    for p in range(m):
+        if intl[p]:
+            if water0[p]:
+                s_vol += vol[p]
+            elif fill_level[p] >= 0:
+                lev_s[fill_level[p]] += vol[p]
+    for i in range(nlev):
+        s_vol += lev_s[i]
+        lev_s[i] = s_vol
+    return (lev_k[:nlev].copy(), lev_s, water, filled, trapped, connw,
             fill_level, pore_kind, throat_level, trap_level, n_pushes, n_expanded)
 
 
 @njit(cache=True)
-def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthroat, tunit,
+def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat, tunit,
          tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_k, dsk, dst,
-         dse, kc_ts, ce_ts, kb,
-         use_b, use_c, use_d, top, vol, intl, water, filled, wet, connw, trapped,
-         trap_level, fill_level, pore_kind, throat_level,
-         side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k, lev_s,
+         dse, kc_h, ce_h, kb,
+         use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
+         side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
          per_pore, in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, candidates offered, pores examined by the trapping)). Every array
     is used through a borrowed view (`granpore._numba.borrowed`): the helpers take many
     arrays, and counting their references cost more than the events themselves."""
-    tp, t_open, bthr = borrowed(tp), borrowed(t_open), borrowed(bthr)
+    tp, t_open, pt_b = borrowed(tp), borrowed(t_open), borrowed(pt_b)
     pt_ptr, pt_t, pt_y, pt_s = borrowed(pt_ptr), borrowed(pt_t), borrowed(pt_y), \
         borrowed(pt_s)
-    t_half, pu_ptr, pu_u = borrowed(t_half), borrowed(pu_ptr), borrowed(pu_u)
+    t_half, pe_ptr, pe = borrowed(t_half), borrowed(pe_ptr), borrowed(pe)
     uthroat, tunit, tface = borrowed(uthroat), borrowed(tunit), borrowed(tface)
     tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
     ed_ptr, ed, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_k)
     dsk, dst, dse = borrowed(dsk), borrowed(dst), borrowed(dse)
-    kc_ts, ce_ts, kb = borrowed(kc_ts), borrowed(ce_ts), borrowed(kb)
-    top, vol, intl = borrowed(top), borrowed(vol), borrowed(intl)
-    water, filled, wet, connw = borrowed(water), borrowed(filled), borrowed(wet), \
-        borrowed(connw)
-    trapped, trap_level, fill_level = borrowed(trapped), borrowed(trap_level), \
-        borrowed(fill_level)
+    kc_h, ce_h, kb = borrowed(kc_h), borrowed(ce_h), borrowed(kb)
+    ph = borrowed(ph)
+    filled, wet = borrowed(filled), borrowed(wet)
+    trap_level, fill_level = borrowed(trap_level), borrowed(fill_level)
     pore_kind, throat_level = borrowed(pore_kind), borrowed(throat_level)
     side_st, done_b, done_d = borrowed(side_st), borrowed(done_b), borrowed(done_d)
     hk, hv, hi, hpos = borrowed(hk), borrowed(hv), borrowed(hi), borrowed(hpos)
     stash_k, stash_v = borrowed(stash_k), borrowed(stash_v)
-    lev_k, lev_s = borrowed(lev_k), borrowed(lev_s)
+    lev_k = borrowed(lev_k)
     per_pore, in_queue, seeds = borrowed(per_pore), borrowed(in_queue), borrowed(seeds)
     changed_t, touched, air_cut = borrowed(changed_t), borrowed(touched), borrowed(air_cut)
     lvl, umark, vmark, res, wq, uq, bq, changed_p, newly = per_pore[0], per_pore[1], \
         per_pore[2], per_pore[3], per_pore[4], per_pore[5], per_pore[6], per_pore[7], \
         per_pore[8]
-    m = water.size
+    m = ph.size
     nt = tp.shape[0]
     for p in range(m):
-        if water[p]:
-            for k in range(pu_ptr[p], pu_ptr[p + 1]):
-                for e in range(6):
-                    wet[eid[pu_u[k], e]] = True
+        if ph[p] & WATER:
+            for k in range(pe_ptr[p], pe_ptr[p + 1]):
+                wet[pe[k]] |= WET
     nh = 0
     level = 0
     nd = dsk.size if use_d else 0
     dptr = 0              # the ring-merger corners in falling kd (dsk): those before dptr
     #                       have been passed (one that becomes available later: the heap)
     for t in range(nt):              # the start: every face with connected water behind it
-        for s in range(2):
-            if connw[tp[t, 1 - s]] and tp[t, 0] != tp[t, 1] and t_open[t]:
-                nh = _on_face_water(t, s, tp[t, s], tp, t_open, bthr, tu2, tf2, uthroat,
-                                    kc_ts, ce_ts, wet, filled, connw, water, trapped, top, kb,
-                                    use_b, use_c, side_st, done_b, m, hk, hv, hi,
-                                    hpos, nh)
+        for s in range(2):           # (t_half[t, 1 - s]: the half-edge into side s; -1 none)
+            h = t_half[t, 1 - s]
+            if h >= 0 and ph[tp[t, 1 - s]] & CONNW:
+                nh = _on_face_water(h, tp[t, s], pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
+                                    uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
+                                    side_st, done_b, m, hk, hv, hi, hpos, nh)
     n_restash = 0
     nlev = 0
-    s_vol = 0.0
-    for p in range(m):
-        if water[p] and intl[p]:
-            s_vol += vol[p]
     stamp = 0
     n_expanded = 0
     while True:
-        while nh > 0 and not _valid(hv[0], m, water, trapped, filled, tp, fill_level, level):
+        while nh > 0 and not _valid(hv[0], m, ph, filled, tp, fill_level, level):
             nh = _heap_pop(hk, hv, hi, hpos, nh)
         kh = -hk[0] if nh > 0 else -np.inf
         ks = -np.inf
         while dptr < nd and dsk[dptr] >= kh:
             t = dst[dptr]
-            if wet[dse[dptr, 0]] and wet[dse[dptr, 1]] and \
-                    _valid(3 * m + t, m, water, trapped, filled, tp, fill_level, level):
+            if wet[dse[dptr, 0]] & wet[dse[dptr, 1]] & WET and \
+                    _valid(3 * m + t, m, ph, filled, tp, fill_level, level):
                 ks = dsk[dptr]
                 break
             dptr += 1
@@ -807,39 +830,35 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
                 t = dst[dptr]
                 dptr += 1
-                if not (wet[dse[dptr - 1, 0]] and wet[dse[dptr - 1, 1]]):
+                if not wet[dse[dptr - 1, 0]] & wet[dse[dptr - 1, 1]] & WET:
                     continue
                 x = 3 * m + t
             else:
                 break
-            if not _valid(x, m, water, trapped, filled, tp, fill_level, level):
+            if not _valid(x, m, ph, filled, tp, fill_level, level):
                 continue
             nnew = 0
             nw = 0
             if x < 3 * m:
                 p = x % m
-                water[p] = True
+                ph[p] |= WATER
                 fill_level[p] = level
                 pore_kind[p] = x // m
                 changed_p[ncp] = p
                 ncp += 1
-                if intl[p]:
-                    s_vol += vol[p]
                 linked = False
                 for k in range(pt_ptr[p], pt_ptr[p + 1]):
-                    if connw[pt_y[k]]:
+                    if ph[pt_y[k]] & CONNW:
                         linked = True
                         break
                 if linked:
-                    nnew = _connect_water(p, water, connw, pt_ptr, pt_y, newly, 0)
-                for k in range(pu_ptr[p], pu_ptr[p + 1]):
-                    u = pu_u[k]
-                    for e in range(6):
-                        g = eid[u, e]
-                        if not wet[g]:
-                            wet[g] = True
-                            touched[nw] = g
-                            nw += 1
+                    nnew = _connect_water(p, ph, pt_ptr, pt_y, newly, 0)
+                for k in range(pe_ptr[p], pe_ptr[p + 1]):    # the edges of its units
+                    g = pe[k]
+                    if not wet[g] & WET:
+                        wet[g] |= WET
+                        touched[nw] = g
+                        nw += 1
             else:
                 t = x - 3 * m
                 filled[t] = True
@@ -857,34 +876,33 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
                     a = FACES[f, mm]
                     b = FACES[f, (mm + 1) % 3]
                     g = eid[u, EIDX[a, b]]
-                    if not wet[g]:
-                        wet[g] = True
+                    if not wet[g] & WET:
+                        wet[g] |= WET
                         touched[nw] = g
                         nw += 1
             # ---- push the candidates the change made available
             if nnew == -2:
                 if tp[t, 0] != tp[t, 1]:
                     for side in range(2):
-                        nh = _on_face_water(t, side, tp[t, side], tp, t_open, bthr, tu2, tf2,
-                                            uthroat, kc_ts, ce_ts, wet, filled, connw, water,
-                                            trapped, top, kb, use_b, use_c, side_st, done_b,
+                        nh = _on_face_water(t_half[t, 1 - side], tp[t, side], pt_t, pt_s, tp,
+                                            t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h, wet,
+                                            filled, ph, kb, use_b, use_c, side_st, done_b,
                                             m, hk, hv, hi, hpos, nh)
             else:
                 for i in range(nnew):
                     y0 = newly[i]
                     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
-                        nh = _on_face_water(pt_t[k], pt_s[k], pt_y[k], tp, t_open, bthr, tu2,
-                                            tf2, uthroat, kc_ts, ce_ts, wet, filled, connw,
-                                            water, trapped, top, kb, use_b, use_c, side_st,
-                                            done_b, m, hk, hv, hi, hpos, nh)
+                        nh = _on_face_water(k, pt_y[k], pt_t, pt_s, tp, t_open, pt_b, tu2,
+                                            tf2, uthroat, kc_h, ce_h, wet, filled, ph, kb,
+                                            use_b, use_c, side_st, done_b, m, hk, hv, hi,
+                                            hpos, nh)
             for i in range(nw):
                 g = touched[i]
-                if use_c:
-                    nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, tp, t_open, filled, connw,
-                                      water, trapped, top, side_st, m, hk, hv, hi, hpos,
-                                      nh)
-                if use_d:
-                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, water, fill_level,
+                if use_c and wet[g] & HAS_C:
+                    nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled,
+                                      ph, side_st, m, hk, hv, hi, hpos, nh)
+                if use_d and wet[g] & HAS_D:
+                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level,
                                         level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
         n_restash += nst
@@ -898,10 +916,13 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             lp = lvl[p]
             lvl[p] = NO_LEVEL
             for k in range(pt_ptr[p], pt_ptr[p + 1]):
-                t = pt_t[k]
                 y = pt_y[k]
-                if (filled[t] and throat_level[t] != level) or water[y] or trapped[y] \
-                        or lvl[y] <= lp:
+                ly = lvl[y]
+                if ly <= lp or ly == NO_LEVEL:          # (water and trapped air: NO_LEVEL)
+                    continue
+                if air_cut[k] and throat_level[pt_t[k]] != level:   # closed before
+                    continue
+                if ph[y] & WATER:                       # filled in this level
                     continue
                 seeds[ns] = y
                 ns += 1
@@ -918,11 +939,10 @@ def _run(tp, t_open, bthr, pt_ptr, pt_t, pt_y, pt_s, t_half, pu_ptr, pu_u, uthro
             ns += 1
         if ns:
             stamp += 1
-            n_expanded += _trap_repair(seeds, ns, lvl, water, trapped, pt_ptr, pt_y,
+            n_expanded += _trap_repair(seeds, ns, lvl, ph, pt_ptr, pt_y,
                                        air_cut, umark, vmark, res, in_queue, wq, uq, bq,
                                        stamp, trap_level, level)
         lev_k[nlev] = kap
-        lev_s[nlev] = s_vol
         nlev += 1
         level += 1
     return nlev, hpos[hpos.size - 1] - n_restash, n_expanded

@@ -81,18 +81,18 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     geometry.check(network, conv.advancing_angle_deg, mech)
     tab = _engine_tables(geometry, network)
     tp, t_open = tab["tp"], tab["t_open"]
-    bthr, s_pore, s_link = _convention_tables(network, conv, tab)
+    pt_b, s_pore, s_link = _convention_tables(network, conv, tab)
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
-    out = _call(cooperative_run, tp, t_open, bthr, tab["pt_ptr"], tab["pt_t"],
-                tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pu_ptr"], tab["pu_u"],
+    out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
+                tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_k"], tab["dsk"],
-                tab["dst"], tab["dse"], s_pore, s_link, tab["kc_ts"], tab["ce_ts"],
-                tab["c_side"], geometry.kb, "b" in mech and tab["any_b"], "c" in mech,
-                "d" in mech, water0,
+                tab["dst"], tab["dse"], s_pore, s_link, tab["kc_h"], tab["ce_h"],
+                tab["c_side"], tab["e_lists"], geometry.kb, "b" in mech and tab["any_b"],
+                "c" in mech, "d" in mech, water0,
                 network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
                 network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
@@ -136,9 +136,9 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
 
 def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
     """The kernel's tables of one network and convention, computed once per convention and
-    kept with the engine tables: (T, 2) body threshold kappa [1/m] of filling each
-    throat's side-s pore through it (-inf: closed throat), and the fixed keys of the
-    support trees (`_coop_engine.support_classes`: per pore and per link)."""
+    kept with the engine tables: per half-edge (`pt_y`) the body threshold kappa [1/m] of
+    filling its pore through its throat, and the fixed keys of the support trees
+    (`_coop_engine.support_classes`: per pore and per link)."""
     from ._coop_engine import support_classes
 
     cache = tab.setdefault("by_convention", {})
@@ -150,7 +150,7 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
             bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
         s_pore, s_link = support_classes(network.n_pores, tab["tp"], t_open, bthr,
                                          tab["t_kd"], tab["pt_t"], tab["pt_y"])
-        cache[conv] = (bthr, s_pore, s_link)
+        cache[conv] = (bthr[tab["pt_t"], tab["pt_s"]], s_pore, s_link)
     return cache[conv]
 
 
@@ -175,16 +175,18 @@ def _throat_sides(geometry: CooperativeGeometry, tp: np.ndarray):
 
 def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     """The kernel's fixed tables of one network and geometry, built once and cached on the
-    geometry: pore -> open throats (CSR, with the pore across, its side, and each throat's two
-    positions), pore -> units (CSR), each throat's unit and face on each side, the (c)
-    criteria by throat side (kc of the face's corners and their ring edges), and per global
-    edge the finite candidates its ring completes (CSR): (c) as (t * 2 + s) * 3 + corner (the
-    edge is the ring edge of that corner of throat t's face on side s; with the pore on that
-    side and kc), (d) as t * 3 + corner of open throats (the edge is one of the two face edges
-    at that corner of throat t's face; with the other one, kd and the corner's rank in the
-    sweep, in rising rank), and the corners in falling kd with their two face edges. Kept for
-    the network they were built for (the same object; another one rebuilds them)."""
-    from ._coop_engine import EIDX, FACES
+    geometry: pore -> open throats (CSR of half-edges, each with the pore across, its side
+    and its throat, and each throat's two half-edges), pore -> the edges of its units (CSR,
+    each edge once), each throat's unit and face on each side, the (c) criteria by
+    half-edge (kc of the corners of the face on its pore's side and their ring edges), and
+    per global edge the finite candidates its ring completes (CSR): (c) as h * 3 + corner
+    (the edge is the ring edge of that corner of half-edge h's face; with its pore and kc),
+    (d) as t * 3 + corner of open throats (the edge is one of the two face edges at that
+    corner of throat t's face; with the other one, kd and the corner's rank in the sweep,
+    in rising rank), a byte per edge telling which of the two lists it has, and the corners
+    in falling kd with their two face edges. Kept for the network they were built for (the
+    same object; another one rebuilds them)."""
+    from ._coop_engine import EIDX, FACES, HAS_C, HAS_D
 
     cached = getattr(geometry, "_engine_tables", None)
     if cached is not None and cached[0]() is network:
@@ -212,14 +214,16 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     pos[order] = np.arange(2 * ot.size)
     t_half[ot] = pos.reshape(-1, 2)
     out["t_half"] = t_half
-    out["pu_ptr"], out["pu_u"] = _csr(geometry.unit_pore, np.arange(geometry.unit_pore.size),
-                                      m)
+    # pore -> the edges of its units, each once
+    ne = geometry.edge_kappa_max.size
+    pe = np.unique(np.repeat(geometry.unit_pore.astype(np.int64), 6) * ne
+                   + geometry.edge_id.ravel())
+    out["pe_ptr"], out["pe"] = _csr(pe // ne, pe % ne, m)
     tu2, tf2 = _throat_sides(geometry, tp)
     out["tu2"], out["tf2"] = tu2.astype(IDX), tf2.astype(IDX)
     out["any_b"] = bool(np.isfinite(geometry.kb).any())   # none at theta = 0
-    ne = geometry.edge_kappa_max.size
     # (c) by throat side: kc of the face's corners and their ring edges (the edge from the
-    # corner to the unit's vertex opposite the face)
+    # corner to the unit's vertex opposite the face); the kernel reads them by half-edge
     kc_ts = np.full((nt, 2, 3), np.nan)
     ce_ts = np.zeros((nt, 2, 3), np.int64)
     for s in (0, 1):
@@ -228,16 +232,18 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
         kc_ts[ok, s] = geometry.kc[u, f]
         for mm in range(3):
             ce_ts[ok, s, mm] = geometry.edge_id[u, EIDX[FACES[f, mm], f]]
-    out["kc_ts"], out["ce_ts"] = kc_ts, ce_ts.astype(IDX)
-    # per throat side, 2 where a corner has a finite kc (most have none: the kernel reads
+    pt, ps = out["pt_t"], out["pt_s"]
+    kc_h = np.ascontiguousarray(kc_ts[pt, ps])
+    out["kc_h"], out["ce_h"] = kc_h, np.ascontiguousarray(ce_ts[pt, ps], IDX)
+    # per half-edge, 2 where a corner has a finite kc (most have none: the kernel reads
     # this byte, not the three kc), the kernel's per-run side state starts from it
-    out["c_side"] = np.where(np.isfinite(kc_ts).any(axis=2), 2, 0).astype(np.uint8)
-    t, s, mm = np.nonzero(np.isfinite(kc_ts))
-    out["ec_ptr"], order = _csr(ce_ts[t, s, mm], np.arange(t.size), ne)
-    t, s, mm = t[order], s[order], mm[order]
-    out["ec"] = np.ascontiguousarray((t * 2 + s) * 3 + mm, IDX)
-    out["ec_p"] = np.ascontiguousarray(tp[t, s], IDX)                       # its pore
-    out["ec_k"] = np.ascontiguousarray(kc_ts[t, s, mm], np.float64)
+    out["c_side"] = np.where(np.isfinite(kc_h).any(axis=1), 2, 0).astype(np.uint8)
+    h, mm = np.nonzero(np.isfinite(kc_h))
+    out["ec_ptr"], order = _csr(out["ce_h"][h, mm], np.arange(h.size), ne)
+    h, mm = h[order], mm[order]
+    out["ec"] = np.ascontiguousarray(h * 3 + mm, IDX)
+    out["ec_p"] = np.ascontiguousarray(out["pt_y"][h], IDX)                 # its pore
+    out["ec_k"] = np.ascontiguousarray(kc_h[h, mm], np.float64)
     tu, tf = geometry.throat_unit, geometry.throat_face
     t = np.flatnonzero((tu >= 0) & (tf >= 0) & throat_open(network))
     keys, codes, other, kval = [], [], [], []
@@ -284,5 +290,9 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["ed"] = np.ascontiguousarray(np.stack([rank, np.concatenate(codes)[order],
                                                np.concatenate(other)[order]], 1), IDX)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
+    # per edge: HAS_C where it is the ring edge of a (c) corner, HAS_D where it is a face edge
+    # of a (d) corner (the kernel reads their lists only then)
+    out["e_lists"] = (np.where(np.diff(out["ec_ptr"]) > 0, HAS_C, 0)
+                      | np.where(ptr[1:] > ptr[:-1], HAS_D, 0)).astype(np.uint8)
     geometry._engine_tables = (weakref.ref(network), out)    # (another network: rebuilt)
     return out
