@@ -65,11 +65,12 @@ body threshold, the state byte: body offered, has a finite kc, each corner's (c)
 the (c) kc and ring edges of the face's corners), so the faces a filling opens are read
 from a few contiguous lines, and the water volume after each level is summed once after
 the loop. The per-edge (c) lists carry what their tests read (pore, threshold), the (d)
-lists are records (rank, corner, partner edge) behind a per-edge header (first record and
-its rank, so an edge whose corners the sweep has not reached is skipped at once), and the
-trapping walks the same half-edges. Every index array is 32-bit (`cooperative_engine.IDX`;
-the driver checks the sizes). Laid out so, the runs at 4000 spheres take 0.75-0.9 of the
-time they took with one table per quantity and per-throat-side indexing.
+lists are records (rank, corner, partner edge), read only for an edge one of whose corners
+the sweep has passed (the sweep marks both face edges of each corner it passes, in their
+bytes, which it reads anyway), and the trapping walks the same half-edges. Every index
+array is 32-bit (`cooperative_engine.IDX`; the driver checks the sizes). Laid out so, the
+runs at 4000 spheres take 0.75-0.9 of the time they took with one table per quantity and
+per-throat-side indexing.
 """
 
 from __future__ import annotations
@@ -91,9 +92,10 @@ UNSEEN = NO_LEVEL - 1               # air the support tree has not reached (yet)
 N_CLASSES = 1024                    # log-spaced key classes of the support trees
 # the bits of a pore's phase byte (one read tells what three or four bool tables would)
 WATER, TRAPPED, TOP, CONNW = 1, 2, 4, 8   # water, trapped air, a top pore, connected water
-# the bits of an edge's byte: it has a ring; it is the ring edge of some (c) corner; it is a
-# face edge of some ring-merger (d) corner (the lists need not be read when it gets wet)
-WET, HAS_C, HAS_D = 1, 2, 4
+# the bits of an edge's byte: it has a ring; it is the ring edge of some (c) corner; the
+# sweep in falling kd has passed one of the ring-merger (d) corners it is a face edge of
+# (else its lists need not be read when it gets wet)
+WET, HAS_C, PASSED_D = 1, 2, 4
 
 
 @njit(cache=True, inline="always")
@@ -271,16 +273,14 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_s
 @njit(cache=True, inline="always")
 def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level, level, wet, done_d,
                    dptr, m, hk, hv, hi, hpos, nh):
-    """Edge g has just got a ring: offer to the heap (item 3 m + t) the ring-merger corners it
-    makes available that the sweep in falling kd has passed (ed: records (sweep rank,
-    t * 3 + corner, the corner's other face edge) of open throats and finite kd, in rising
-    rank, so the passed ones, rank below dptr, come first; ed_ptr: per edge its first record
-    and the rank of that record; ed_k: kd). Available: both face edges at the corner wet,
-    both pores air at the level's start, the throat not filled. The sweep tests the corners
-    it has not passed itself, when it reaches them."""
-    if ed_ptr[g, 1] >= dptr:                 # none of its corners passed yet
-        return nh
-    for k in range(ed_ptr[g, 0], ed_ptr[g + 1, 0]):
+    """Edge g has just got a ring and the sweep in falling kd has passed one of its corners
+    (PASSED_D): offer to the heap (item 3 m + t) the ring-merger corners it makes available
+    that the sweep has passed (ed: records (sweep rank, t * 3 + corner, the corner's other
+    face edge) of open throats and finite kd, by edge (CSR ed_ptr) in rising rank, so the
+    passed ones, rank below dptr, come first; ed_k: kd). Available: both face edges at the
+    corner wet, both pores air at the level's start, the throat not filled. The sweep tests
+    the corners it has not passed itself, when it reaches them."""
+    for k in range(ed_ptr[g], ed_ptr[g + 1]):
         if ed[k, 0] >= dptr:
             break
         code = ed[k, 1]
@@ -658,7 +658,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     m = water0.size
     nt = tp.shape[0]
     filled = np.zeros(nt, np.bool_)
-    wet = e_lists.copy()                       # edge bytes (WET, HAS_C, HAS_D)
+    wet = e_lists.copy()                       # edge bytes (WET, HAS_C, PASSED_D)
     for g in range(wet.size):
         if wet0[g]:
             wet[g] |= WET
@@ -807,6 +807,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                     _valid(3 * m + t, m, ph, filled, tp, fill_level, level):
                 ks = dsk[dptr]
                 break
+            wet[dse[dptr, 0]] |= PASSED_D
+            wet[dse[dptr, 1]] |= PASSED_D
             dptr += 1
         kap = max(kh, ks)
         if not (kap > 0):
@@ -829,8 +831,11 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                     continue
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
                 t = dst[dptr]
+                e0, e1 = dse[dptr, 0], dse[dptr, 1]
+                wet[e0] |= PASSED_D
+                wet[e1] |= PASSED_D
                 dptr += 1
-                if not wet[dse[dptr - 1, 0]] & wet[dse[dptr - 1, 1]] & WET:
+                if not wet[e0] & wet[e1] & WET:
                     continue
                 x = 3 * m + t
             else:
@@ -901,7 +906,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                 if use_c and wet[g] & HAS_C:
                     nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled,
                                       ph, side_st, m, hk, hv, hi, hpos, nh)
-                if use_d and wet[g] & HAS_D:
+                if use_d and wet[g] & PASSED_D:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level,
                                         level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan

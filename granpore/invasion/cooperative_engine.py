@@ -186,7 +186,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     in rising rank), a byte per edge telling which of the two lists it has, and the corners
     in falling kd with their two face edges. Kept for the network they were built for (the
     same object; another one rebuilds them)."""
-    from ._coop_engine import EIDX, FACES, HAS_C, HAS_D
+    from ._coop_engine import EIDX, FACES, HAS_C
 
     cached = getattr(geometry, "_engine_tables", None)
     if cached is not None and cached[0]() is network:
@@ -278,21 +278,13 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     key = np.concatenate(keys).astype(np.int64)
     by_rank = np.argsort(rank, kind="stable")      # (_csr's stable sort keeps it per edge)
     ptr, order = _csr(key[by_rank], by_rank, ne)
-    # records (rank, t * 3 + corner, other edge) in one row: the kernel reads them together;
-    # per edge its first record and that record's rank (an edge whose first corner the sweep
-    # has not passed is skipped at once; no corner: rank above every rank)
-    ptr = ptr.astype(np.int64)
-    rank = rank[order]
-    first = np.full(ne + 1, np.iinfo(IDX).max, np.int64)
-    has = ptr[1:] > ptr[:-1]
-    first[:-1][has] = rank[ptr[:-1][has]]
-    out["ed_ptr"] = np.ascontiguousarray(np.stack([ptr, first], 1), IDX)
-    out["ed"] = np.ascontiguousarray(np.stack([rank, np.concatenate(codes)[order],
+    # records (rank, t * 3 + corner, other edge) in one row: the kernel reads them together
+    out["ed_ptr"] = ptr
+    out["ed"] = np.ascontiguousarray(np.stack([rank[order], np.concatenate(codes)[order],
                                                np.concatenate(other)[order]], 1), IDX)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
-    # per edge: HAS_C where it is the ring edge of a (c) corner, HAS_D where it is a face edge
-    # of a (d) corner (the kernel reads their lists only then)
-    out["e_lists"] = (np.where(np.diff(out["ec_ptr"]) > 0, HAS_C, 0)
-                      | np.where(ptr[1:] > ptr[:-1], HAS_D, 0)).astype(np.uint8)
+    # per edge: HAS_C where it is the ring edge of a (c) corner (the kernel reads its list
+    # only then; the (d) lists: once the sweep has passed one of the edge's corners)
+    out["e_lists"] = np.where(np.diff(out["ec_ptr"]) > 0, HAS_C, 0).astype(np.uint8)
     geometry._engine_tables = (weakref.ref(network), out)    # (another network: rebuilt)
     return out
