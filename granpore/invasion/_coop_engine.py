@@ -642,12 +642,32 @@ def _start_water(ph, bottom, pt_ptr, pt_y, queue):
 
 
 @njit(cache=True)
+def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, use_d):
+    """The start's support levels and its trapped air (the air the tree does not reach): the
+    pore tree, or with ring merger (d) the link tree (`_support_levels`, `_support_links`).
+    Fixed by the network, the convention (the trees' keys s_pore, s_link), whether (d) is on
+    and the start's phases, so the driver keeps them for a start it has seen. Returns
+    (levels, trapped)."""
+    m = water0.size
+    lvl = np.empty(m, np.int32)
+    trapped = np.empty(m, np.bool_)
+    if use_d:
+        _support_links(lvl, trapped, water0, top, pt_ptr, pt_y, s_link)
+    else:
+        _support_levels(lvl, trapped, water0, top, pt_ptr, pt_y, s_pore,
+                        np.empty(m, np.int32))
+    return lvl, trapped
+
+
+@njit(cache=True)
 def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_k, dsk, dst, dse, s_pore, s_link, kc_h, ce_h,
+                    ed_ptr, ed, ed_k, dsk, dst, dse, lvl0, trapped0, kc_h, ce_h,
                     c_side, e_lists, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol,
                     intl):
-    """Run the cooperative imbibition; see the module docstring.
+    """Run the cooperative imbibition from phases water0 and rings wet0, with the start's
+    support levels lvl0 and trapped air trapped0 (`support_start`); see the module
+    docstring.
 
     Returns (level_kappa, level_s_vol, water, filled, trapped, connw, pore_level, pore_kind,
     throat_level, trap_level, n_pushes, n_expanded): per level the threshold and the
@@ -662,25 +682,18 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     for g in range(wet.size):
         if wet0[g]:
             wet[g] |= WET
-    trapped = np.empty(m, np.bool_)
     ph = np.empty(m, np.uint8)                 # phase bytes (WATER, TRAPPED, TOP, CONNW)
     for x in range(m):
-        ph[x] = (WATER if water0[x] else 0) | (TOP if top[x] else 0)
+        ph[x] = (WATER if water0[x] else 0) | (TOP if top[x] else 0) \
+            | (TRAPPED if trapped0[x] else 0)
     per_pore = np.empty((9, m), np.int32)      # support levels, lost-support and visit
     #                                            stamps, piece states, three queues,
     #                                            changed pores, newly connected pores
     _start_water(ph, bottom, pt_ptr, pt_y, per_pore[4])
-    # the support tree of the air, and the air it does not reach: trapped at the start
-    if use_d:
-        _support_links(per_pore[0], trapped, water0, top, pt_ptr, pt_y, s_link)
-    else:
-        _support_levels(per_pore[0], trapped, water0, top, pt_ptr, pt_y, s_pore, per_pore[4])
-    for x in range(m):
-        if trapped[x]:
-            ph[x] |= TRAPPED
+    per_pore[0] = lvl0
     per_pore[1] = 0
     per_pore[2] = 0
-    trap_level = np.where(trapped, -1, -2)     # level after which each air pore was trapped
+    trap_level = np.where(trapped0, -1, -2)    # level after which each air pore was trapped
     fill_level = np.full(m, -1, np.int32)
     pore_kind = np.full(m, -1, np.int32)
     throat_level = np.full(nt, -1, np.int32)

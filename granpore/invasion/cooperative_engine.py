@@ -81,16 +81,17 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     geometry.check(network, conv.advancing_angle_deg, mech)
     tab = _engine_tables(geometry, network)
     tp, t_open = tab["tp"], tab["t_open"]
-    pt_b, s_pore, s_link = _convention_tables(network, conv, tab)
+    pt_b = _convention_tables(network, conv, tab)[0]
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
+    lvl0, trapped0 = _start_support(network, conv, tab, water0, "d" in mech)
     out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_k"], tab["dsk"],
-                tab["dst"], tab["dse"], s_pore, s_link, tab["kc_h"], tab["ce_h"],
+                tab["dst"], tab["dse"], lvl0, trapped0, tab["kc_h"], tab["ce_h"],
                 tab["c_side"], tab["e_lists"], geometry.kb, "b" in mech and tab["any_b"],
                 "c" in mech, "d" in mech, water0,
                 network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
@@ -152,6 +153,28 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
                                          tab["t_kd"], tab["pt_t"], tab["pt_y"])
         cache[conv] = (bthr[tab["pt_t"], tab["pt_s"]], s_pore, s_link)
     return cache[conv]
+
+
+def _start_support(network: PoreNetwork, conv: Convention, tab: dict, water0: np.ndarray,
+                   use_d: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The start's support levels and trapped air (`_coop_engine.support_start`), kept with
+    the engine tables for the last few starts (a start: the convention, whether ring merger
+    is on, the start's phases): a primary imbibition always starts from the same phases, and
+    a main one from those its drainage left."""
+    from ._coop_engine import support_start
+
+    starts = tab.setdefault("starts", {})
+    key = (conv, use_d, water0.tobytes())
+    if key not in starts:
+        _, s_pore, s_link = _convention_tables(network, conv, tab)
+        if len(starts) >= _N_STARTS:
+            del starts[next(iter(starts))]            # the oldest
+        starts[key] = support_start(water0, network.pore_top, tab["pt_ptr"], tab["pt_y"],
+                                    s_pore, s_link, use_d)
+    return starts[key]
+
+
+_N_STARTS = 4          # starts whose support trees are kept per network
 
 
 def _call(kernel, *args):
