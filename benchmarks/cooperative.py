@@ -15,7 +15,10 @@ cooperative run also its levels and trapping steps (pores the trapping examined)
 counts its cost follows.
 The engine rows of one network and process are timed in rounds (today's, c, d, all, then
 again), and the best of --repeat rounds is reported: a slow spell of the machine hits them
-alike.
+alike. The engine keeps the start's support tree per start (a primary imbibition always
+starts from the same phases), so the rounds after the first reuse it; the column "1st"
+gives the ratio of a run that has to grow it (timed in the same rounds, the kept trees
+dropped before each).
 """
 
 from __future__ import annotations
@@ -68,7 +71,7 @@ def main() -> None:
     print(f"  merged, reused         {t_geo_m:8.4f} s")
     print(f"{'network':9s} {'process':9s} {'mechanisms':10s} {'time [s]':>9s} "
           f"{'x today':>8s} {'S_max':>7s} {'snap-off':>8s} {'by (c)':>6s} {'levels':>7s} "
-          f"{'trap steps':>10s}")
+          f"{'trap steps':>10s} {'1st':>6s}")
     for label, nw, g in (("unit", net, geo), ("merged", merged, geo_m)):
         dr = drainage(nw)
         for proc, init in (("primary", None), ("main", dr)):
@@ -76,6 +79,8 @@ def main() -> None:
             for mech in ("c", "d", "all"):
                 runs[mech] = lambda nw=nw, init=init, g=g, mech=mech: imbibition(
                     nw, initial=init, cooperative=mech, geometry=g)
+            for mech in ("c", "d", "all"):             # a run that grows its start's tree
+                runs[mech + " 1st"] = lambda run=runs[mech], g=g: fresh(run, g)
             t, out = rounds(runs, a.repeat)
             print(f"{label:9s} {proc:9s} {'today':10s} {t['today']:9.4f} {1.0:8.2f} "
                   f"{out['today'].s_max:7.3f}")
@@ -84,7 +89,15 @@ def main() -> None:
                 print(f"{label:9s} {proc:9s} {mech:10s} {t[mech]:9.4f} "
                       f"{t[mech] / t['today']:8.2f} {c.s_max:7.3f} {c.stats['snap_off']:8d} "
                       f"{c.stats['filled_by_c']:6d} {c.stats['n_events']:7d} "
-                      f"{c.stats['trap_search_steps']:10d}")
+                      f"{c.stats['trap_search_steps']:10d} "
+                      f"{t[mech + ' 1st'] / t['today']:6.2f}")
+
+
+def fresh(run, geometry):
+    """run() after dropping the start support trees the engine keeps with `geometry`'s
+    tables (so that it grows its start's tree, as a first run on that start does)."""
+    geometry._engine_tables[1].pop("starts", None)
+    return run()
 
 
 def rounds(runs: dict, repeat: int):

@@ -699,7 +699,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     throat_level = np.full(nt, -1, np.int32)
     side_st = c_side.copy()      # per half-edge (throat side): 1 body offered, 2 has (c),
     #                               4 << corner: that corner's (c) offered
-    done_b = np.zeros(kb.shape, np.bool_)
+    done_b = np.zeros(kb.shape if use_b else (1, 6), np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
     # fixed capacities (no buffer grows in the loop): the heap holds each pore and throat
     # once; the stash holds entries popped in one level, at most one per candidate offered

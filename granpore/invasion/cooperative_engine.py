@@ -99,7 +99,9 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
     fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
-    vint = float(network.pore_volume[intl].sum())
+    if "vint" not in tab:                    # the internal void volume [m^3]
+        tab["vint"] = float(network.pore_volume[intl].sum())
+    vint = tab["vint"]
     run = np.minimum.accumulate(np.concatenate(
         [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
     pc = run * gamma
@@ -119,11 +121,12 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     curve = Curve(
         process=name, pc=np.ascontiguousarray(pc), saturation=np.ascontiguousarray(sat),
         phase_water=water, trapped_water=water & ~connw, trapped_air=trapped & ~water,
-        gamma=gamma, preset=conv.name, convention_spec=asdict(conv), direction="imbibition",
+        gamma=gamma, preset=conv.name, convention_spec=dict(_spec(conv, tab)),
+        direction="imbibition",
         protocol="event", pore_pc=pore_pc, pore_event=fill_level,
         initial_water=np.ascontiguousarray(water0, bool).copy(), s_initial=s0,
         pc_start=pc_start, stats=stats, throat_water=snap,
-        graph=(topo, t_open[topo.throat]))
+        graph=_graph(topo, t_open, tab))
     if not ring_water:
         return curve
     from .ring_water import imbibition_edge_levels, with_ring_water
@@ -175,6 +178,23 @@ def _start_support(network: PoreNetwork, conv: Convention, tab: dict, water0: np
 
 
 _N_STARTS = 4          # starts whose support trees are kept per network
+
+
+def _spec(conv: Convention, tab: dict) -> dict:
+    """`asdict(conv)`, once per convention (its fields are numbers and strings)."""
+    specs = tab.setdefault("specs", {})
+    if conv not in specs:
+        specs[conv] = asdict(conv)
+    return specs[conv]
+
+
+def _graph(topo, t_open: np.ndarray, tab: dict):
+    """The network graph a Curve carries (`Curve.state_at`): the topology and its edges'
+    open flags, once per topology."""
+    g = tab.get("graph")
+    if g is None or g[0] is not topo:
+        g = tab["graph"] = (topo, t_open[topo.throat])
+    return g
 
 
 def _call(kernel, *args):

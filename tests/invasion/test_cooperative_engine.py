@@ -137,6 +137,34 @@ def test_engine_tables_follow_the_network_and_stay_out_of_pickles(small):
     np.testing.assert_array_equal(imbibition(net, cooperative="all", geometry=g).pc, a.pc)
 
 
+def test_kept_start_trees_are_per_start_convention_and_mechanisms():
+    # the engine keeps the start's support tree (levels, trapped air) per convention, ring
+    # merger on / off and start phases; runs of every start in turn on one geometry must
+    # equal runs on fresh geometries: a tree kept for another start would carry its water
+    # and trapped air into this one (primary's all-air tree has none of main's water). The
+    # convention and (d) only shape the tree (which trees cut fewer supports), not the curve,
+    # so what can fail here is the start's phases in the key (checked: dropped, it fails)
+    pk, net = _case(4, 120)
+    g = cooperative_geometry(net, pk)
+    dr = drainage(net)
+    scan = drainage(net, pc=[dr.pc[len(dr.pc) // 2]])     # another start: partly drained
+    cases = [(ini, mech, preset) for ini in (None, dr, scan) for mech in ("c", "d", "all")
+             for preset in ("paper", "yade")]
+    fresh = {}
+    for rnd in range(2):        # the second round reuses what the first one kept
+        for i, (ini, mech, preset) in enumerate(cases):
+            a = imbibition(net, initial=ini, cooperative=mech, geometry=g, preset=preset)
+            if rnd == 0:
+                fresh[i] = imbibition(net, initial=ini, cooperative=mech, preset=preset,
+                                      geometry=cooperative_geometry(net, pk))
+            b = fresh[i]
+            np.testing.assert_array_equal(a.pc, b.pc)
+            np.testing.assert_array_equal(a.saturation, b.saturation)
+            np.testing.assert_array_equal(a.trapped_air, b.trapped_air)
+            np.testing.assert_array_equal(a.pore_event, b.pore_event)
+    assert len(g._engine_tables[1]["starts"]) <= 4          # only the last few are kept
+
+
 @pytest.mark.parametrize("kind", ["sc", "fcc"])
 def test_lattices_fill_one_level_per_pore_type_with_every_mechanism(kind):
     # equal touching spheres: ring merger lies below the body thresholds (SC 0.707 < 2.73,
