@@ -13,12 +13,13 @@ cooperative engine on the same start states per mechanism set, unmerged and merg
 Ratios: engine / today's imbibition (the issue's target: within 2x), geometry / build. Per
 cooperative run also its levels and trapping steps (pores the trapping examined), the
 counts its cost follows.
-The engine rows of one network and process are timed in rounds (today's, c, d, all, then
-again), and the best of --repeat rounds is reported: a slow spell of the machine hits them
-alike. The engine keeps the start's support tree per start (a primary imbibition always
-starts from the same phases), so the rounds after the first reuse it; the column "1st"
-gives the ratio of a run that has to grow it (timed in the same rounds, the kept trees
-dropped before each).
+The engine rows of one network and process are timed in rounds (today's, c, today's, d,
+..., then again), and the best of --repeat rounds is reported: a slow spell of the machine
+hits them alike, and every engine run follows today's (a run that follows another on the
+same tables would find them in the cache). The engine keeps the start's support tree per
+start (a primary imbibition always starts from the same phases), so the rounds after the
+first reuse it; the column "1st" gives the ratio of a run that has to grow it (timed in
+the same rounds, the kept trees dropped before each).
 """
 
 from __future__ import annotations
@@ -102,13 +103,17 @@ def fresh(run, geometry):
 
 def rounds(runs: dict, repeat: int):
     """Best wall time [s] of each run over `repeat` rounds, every round timing each run once
-    in turn (so that a slow spell of the machine hits them all alike), and each's result."""
+    in turn (so that a slow spell of the machine hits them all alike), and each's result.
+    The first run ("today") is timed again before every other one, so that each follows
+    the same run (a run that follows one on the same tables finds them in the cache)."""
     t = dict.fromkeys(runs, np.inf)
     out = {}
+    first = next(iter(runs))
+    order = [n for name in runs if name != first for n in (first, name)]
     for _ in range(repeat):
-        for name, fun in runs.items():
+        for name in order:
             t0 = time.perf_counter()
-            out[name] = fun()
+            out[name] = runs[name]()
             t[name] = min(t[name], time.perf_counter() - t0)
     return t, out
 
