@@ -321,10 +321,11 @@ def _supported(x, lvl, umark, stamp, pt_ptr, pt_y, air_cut):
 @njit(cache=True, inline="always")
 def _trap_repair(seeds, ns, lvl, ph, pt_ptr, pt_y, air_cut, umark, vmark,
                  res, inq, wq, uq, bq, stamp, trap_level, level):
-    """Mark the air pieces that this level's changes cut off from the top reservoir, keeping
-    the support levels (see the module docstring). seeds: the air pores whose support the
-    changes may have taken; umark/vmark per-pore stamps, res/inq/wq/uq/bq per-pore scratch.
-    Returns the number of pores examined."""
+    """Mark the air pieces that this level's changes cut off from the top reservoir (TRAPPED
+    in the phase bytes ph, level NO_LEVEL), keeping the support levels (see the module
+    docstring). seeds: the air pores whose support the changes may have taken; umark/vmark
+    per-pore stamps, res/inq/wq/uq/bq per-pore scratch. Returns the number of pores
+    examined."""
     m = lvl.size
     # 1. the pores that lost their support: a worklist (circular, each pore once at a time)
     head = 0
