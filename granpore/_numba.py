@@ -20,7 +20,7 @@ import numba
 import numba.extending
 from numba import njit
 
-__all__ = ["borrowed", "cache_dir", "njit"]
+__all__ = ["borrowed", "cache_dir", "njit", "prefetch"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -85,3 +85,27 @@ def borrowed(a):
     if not a.flags.c_contiguous:
         raise ValueError("borrowed: the array must be C-contiguous")
     return numba.carray(_data_pointer(a), a.shape)
+
+
+@numba.extending.intrinsic
+def prefetch(typingctx, arr, idx):
+    """Hint the CPU to load the cache line of arr[idx] (1-D C-contiguous array, no bounds
+    check; a hint only: nothing is read)."""
+    if not isinstance(arr, numba.types.Array) or not isinstance(idx, numba.types.Integer):
+        return None
+    sig = numba.types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        from llvmlite import ir
+
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = ir.IntType(8).as_pointer()     # (typed LLVM pointers: i8*; opaque: ptr)
+        ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = builder.module.declare_intrinsic("llvm.prefetch", [i8p], fnty)
+        # read, keep in every cache level, data cache
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen

@@ -70,14 +70,18 @@ the sweep has passed (the sweep marks both face edges of each corner it passes, 
 bytes, which it reads anyway), and the trapping walks the same half-edges. Every index
 array is 32-bit (`cooperative_engine.IDX`; the driver checks the sizes). Laid out so, the
 runs at 4000 spheres take 0.75-0.9 of the time they took with one table per quantity and
-per-throat-side indexing.
+per-throat-side indexing. At the end of each level, the loop asks the CPU to fetch the
+lines the next event most likely reads (the heap top's pore: its half-edges, body
+thresholds, side states, edges and level; `granpore._numba.prefetch`), while the trapping
+runs: 0.88-0.95 of the time again (prefetching its neighbours' lines as well, or a
+throat's, gained nothing).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._numba import borrowed, njit
+from .._numba import borrowed, njit, prefetch
 
 FACES = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]], dtype=np.int64)
 EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
@@ -924,6 +928,14 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                     nh = _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level,
                                         level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
+        if nh > 0 and hv[0] < 3 * m:         # the next event's pore, most likely: its lines
+            q = hv[0] % m
+            k0 = pt_ptr[q]
+            prefetch(pt_y, k0)
+            prefetch(pt_b, k0)
+            prefetch(side_st, k0)
+            prefetch(pe, pe_ptr[q])
+            prefetch(lvl, q)
         n_restash += nst
         for i in range(nst):
             nh = _offer(hk, hv, hi, hpos, nh, stash_k[i], stash_v[i], m)
