@@ -33,6 +33,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from granpore.invasion import cooperative_geometry, drainage, imbibition  # noqa: E402
+from granpore.invasion.cooperative_engine import _drop_kept_starts  # noqa: E402
 from granpore.network import build_network  # noqa: E402
 from granpore.network.merge import merge_pores  # noqa: E402
 from granpore.network.testing import random_packing  # noqa: E402
@@ -97,7 +98,7 @@ def main() -> None:
 def fresh(run, geometry):
     """run() after dropping the start support trees the engine keeps with `geometry`'s
     tables (so that it grows its start's tree, as a first run on that start does)."""
-    geometry._engine_tables[1].pop("starts", None)
+    _drop_kept_starts(geometry)
     return run()
 
 

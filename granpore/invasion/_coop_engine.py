@@ -57,8 +57,9 @@ them (`granpore._numba.borrowed`): the helpers below take many arrays, and numba
 reference counting of those arguments took a third of the run before. The run is bound by
 the latency of loads from tables larger than the core's cache, so what one event reads is
 kept together: a pore's phase is one byte (WATER, TRAPPED, TOP, CONNW: one read where
-three or four tables were), an edge's byte tells whether it has a ring and whether it has
-(c) or (d) lists at all (most edges have none, and their lists' headers are not read),
+three or four tables were), an edge's byte tells whether it has a ring, whether it has a
+(c) list at all (most edges have none, and their list headers are not read) and whether
+the sweep has passed one of its (d) corners (else its (d) list is not read),
 each pore lists the edges of its units once (a merged pore's units share most of theirs),
 everything about a throat side is stored by half-edge, in the order of the pore CSR (the
 body threshold, the state byte: body offered, has a finite kc, each corner's (c) offered;
@@ -668,8 +669,7 @@ def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, use_d):
 def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe,
                     uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
                     ed_ptr, ed, ed_k, dsk, dst, dse, lvl0, trapped0, kc_h, ce_h,
-                    c_side, e_lists, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol,
-                    intl):
+                    c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
     """Run the cooperative imbibition from phases water0 and rings wet0, with the start's
     support levels lvl0 and trapped air trapped0 (`support_start`); see the module
     docstring.
@@ -683,10 +683,9 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     m = water0.size
     nt = tp.shape[0]
     filled = np.zeros(nt, np.bool_)
-    wet = e_lists.copy()                       # edge bytes (WET, HAS_C, PASSED_D)
+    wet = np.empty(wet0.size, np.uint8)        # edge bytes (WET, HAS_C, PASSED_D)
     for g in range(wet.size):
-        if wet0[g]:
-            wet[g] |= WET
+        wet[g] = (WET if wet0[g] else 0) | (HAS_C if ec_ptr[g + 1] > ec_ptr[g] else 0)
     ph = np.empty(m, np.uint8)                 # phase bytes (WATER, TRAPPED, TOP, CONNW)
     for x in range(m):
         ph[x] = (WATER if water0[x] else 0) | (TOP if top[x] else 0) \

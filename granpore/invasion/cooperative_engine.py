@@ -81,27 +81,27 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     geometry.check(network, conv.advancing_angle_deg, mech)
     tab = _engine_tables(geometry, network)
     tp, t_open = tab["tp"], tab["t_open"]
-    pt_b = _convention_tables(network, conv, tab)[0]
+    pt_b, s_pore, s_link = _convention_tables(network, conv, tab)
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
-    lvl0, trapped0 = _start_support(network, conv, tab, water0, "d" in mech)
+    lvl0, trapped0 = _start_support(network, conv, tab, water0, "d" in mech, s_pore, s_link)
     out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
                 tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
                 tab["ed_ptr"], tab["ed"], tab["ed_k"], tab["dsk"],
                 tab["dst"], tab["dse"], lvl0, trapped0, tab["kc_h"], tab["ce_h"],
-                tab["c_side"], tab["e_lists"], geometry.kb, "b" in mech and tab["any_b"],
+                tab["c_side"], geometry.kb, "b" in mech and tab["any_b"],
                 "c" in mech, "d" in mech, water0,
                 network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
                 network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
     fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
-    if "vint" not in tab:                    # the internal void volume [m^3]
-        tab["vint"] = float(network.pore_volume[intl].sum())
-    vint = tab["vint"]
+    spec = _kept(tab, "specs", conv, lambda: asdict(conv))     # (numbers and strings)
+    vint = _kept(tab, "once", "vint",                # the internal void volume [m^3]
+                 lambda: float(network.pore_volume[intl].sum()))
     run = np.minimum.accumulate(np.concatenate(
         [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
     pc = run * gamma
@@ -121,12 +121,11 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     curve = Curve(
         process=name, pc=np.ascontiguousarray(pc), saturation=np.ascontiguousarray(sat),
         phase_water=water, trapped_water=water & ~connw, trapped_air=trapped & ~water,
-        gamma=gamma, preset=conv.name, convention_spec=dict(_spec(conv, tab)),
-        direction="imbibition",
+        gamma=gamma, preset=conv.name, convention_spec=dict(spec), direction="imbibition",
         protocol="event", pore_pc=pore_pc, pore_event=fill_level,
         initial_water=np.ascontiguousarray(water0, bool).copy(), s_initial=s0,
         pc_start=pc_start, stats=stats, throat_water=snap,
-        graph=_graph(topo, t_open, tab))
+        graph=(topo, _kept(tab, "once", "graph_open", lambda: t_open[topo.throat])))
     if not ring_water:
         return curve
     from .ring_water import imbibition_edge_levels, with_ring_water
@@ -138,6 +137,17 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                            trap_point=trap_level)
 
 
+def _kept(tab: dict, name: str, key, make, limit: int | None = None):
+    """make() once per key, kept with the engine tables under `name` (at most `limit` keys,
+    the oldest dropped first; None: all)."""
+    kept = tab.setdefault(name, {})
+    if key not in kept:
+        if limit is not None and len(kept) >= limit:
+            del kept[next(iter(kept))]
+        kept[key] = make()
+    return kept[key]
+
+
 def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
     """The kernel's tables of one network and convention, computed once per convention and
     kept with the engine tables: per half-edge (`pt_y`) the body threshold kappa [1/m] of
@@ -145,8 +155,7 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
     (`_coop_engine.support_classes`: per pore and per link)."""
     from ._coop_engine import support_classes
 
-    cache = tab.setdefault("by_convention", {})
-    if conv not in cache:
+    def make():
         tp, t_open = network.throat_pores, tab["t_open"]
         ot = np.flatnonzero(t_open)
         bthr = np.full((network.n_throats, 2), -np.inf)
@@ -154,47 +163,34 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
             bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
         s_pore, s_link = support_classes(network.n_pores, tab["tp"], t_open, bthr,
                                          tab["t_kd"], tab["pt_t"], tab["pt_y"])
-        cache[conv] = (bthr[tab["pt_t"], tab["pt_s"]], s_pore, s_link)
-    return cache[conv]
+        return bthr[tab["pt_t"], tab["pt_s"]], s_pore, s_link
+
+    return _kept(tab, "by_convention", conv, make)
 
 
 def _start_support(network: PoreNetwork, conv: Convention, tab: dict, water0: np.ndarray,
-                   use_d: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The start's support levels and trapped air (`_coop_engine.support_start`), kept with
-    the engine tables for the last few starts (a start: the convention, whether ring merger
-    is on, the start's phases): a primary imbibition always starts from the same phases, and
-    a main one from those its drainage left."""
+                   use_d: bool, s_pore: np.ndarray, s_link: np.ndarray):
+    """The start's support levels and trapped air (`_coop_engine.support_start`; the trees'
+    keys s_pore, s_link of the convention), kept with the engine tables for the last
+    _N_STARTS starts (a start: the convention, whether ring merger is on, the start's
+    phases): a primary imbibition always starts from the same phases, and a main one from
+    those its drainage left."""
     from ._coop_engine import support_start
 
-    starts = tab.setdefault("starts", {})
-    key = (conv, use_d, water0.tobytes())
-    if key not in starts:
-        _, s_pore, s_link = _convention_tables(network, conv, tab)
-        if len(starts) >= _N_STARTS:
-            del starts[next(iter(starts))]            # the oldest
-        starts[key] = support_start(water0, network.pore_top, tab["pt_ptr"], tab["pt_y"],
-                                    s_pore, s_link, use_d)
-    return starts[key]
+    return _kept(tab, "starts", (conv, use_d, water0.tobytes()),
+                 lambda: support_start(water0, network.pore_top, tab["pt_ptr"], tab["pt_y"],
+                                       s_pore, s_link, use_d), limit=_N_STARTS)
 
 
 _N_STARTS = 4          # starts whose support trees are kept per network
 
 
-def _spec(conv: Convention, tab: dict) -> dict:
-    """`asdict(conv)`, once per convention (its fields are numbers and strings)."""
-    specs = tab.setdefault("specs", {})
-    if conv not in specs:
-        specs[conv] = asdict(conv)
-    return specs[conv]
-
-
-def _graph(topo, t_open: np.ndarray, tab: dict):
-    """The network graph a Curve carries (`Curve.state_at`): the topology and its edges'
-    open flags, once per topology."""
-    g = tab.get("graph")
-    if g is None or g[0] is not topo:
-        g = tab["graph"] = (topo, t_open[topo.throat])
-    return g
+def _drop_kept_starts(geometry: CooperativeGeometry) -> None:
+    """Forget the start support trees kept with `geometry`'s engine tables (the next run
+    grows its start's tree, as a first run does; benchmarks/cooperative.py)."""
+    cached = getattr(geometry, "_engine_tables", None)
+    if cached is not None:
+        cached[1].pop("starts", None)
 
 
 def _call(kernel, *args):
@@ -229,7 +225,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     in rising rank), a byte per edge telling which of the two lists it has, and the corners
     in falling kd with their two face edges. Kept for the network they were built for (the
     same object; another one rebuilds them)."""
-    from ._coop_engine import EIDX, FACES, HAS_C
+    from ._coop_engine import EIDX, FACES
 
     cached = getattr(geometry, "_engine_tables", None)
     if cached is not None and cached[0]() is network:
@@ -326,8 +322,5 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["ed"] = np.ascontiguousarray(np.stack([rank[order], np.concatenate(codes)[order],
                                                np.concatenate(other)[order]], 1), IDX)
     out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
-    # per edge: HAS_C where it is the ring edge of a (c) corner (the kernel reads its list
-    # only then; the (d) lists: once the sweep has passed one of the edge's corners)
-    out["e_lists"] = np.where(np.diff(out["ec_ptr"]) > 0, HAS_C, 0).astype(np.uint8)
     geometry._engine_tables = (weakref.ref(network), out)    # (another network: rebuilt)
     return out
