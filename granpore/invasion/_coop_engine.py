@@ -66,9 +66,12 @@ body threshold, the state byte: body offered, has a finite kc, each corner's (c)
 the (c) kc and ring edges of the face's corners), so the faces a filling opens are read
 from a few contiguous lines, and the water volume after each level is summed once after
 the loop. The per-edge (c) lists carry what their tests read (pore, threshold), the (d)
-lists are records (rank, corner, partner edge), read only for an edge one of whose corners
+lists are records (rank, corner, partner edge, the throat's two pores: the phases are
+tested before any per-throat table is read), read only for an edge one of whose corners
 the sweep has passed (the sweep marks both face edges of each corner it passes, in their
-bytes, which it reads anyway), and the trapping walks the same half-edges. Every index
+bytes, which it reads anyway); the sweep's own stream carries each corner's face edges
+and pores too, a closing throat reads its half-edges and face edges from one 32-byte row,
+and the trapping walks the same half-edges. Every index
 array is 32-bit (`cooperative_engine.IDX`; the driver checks the sizes). Laid out so, the
 runs at 4000 spheres take 0.75-0.9 of the time they took with one table per quantity and
 per-throat-side indexing. At the end of each level, the loop asks the CPU to fetch the
@@ -276,34 +279,38 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_s
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level, level, wet, done_d,
+def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_d,
                    dptr, m, hk, hv, hi, hpos, nh):
     """Edge g has just got a ring and the sweep in falling kd has passed one of its corners
     (PASSED_D): offer to the heap (item 3 m + t) the ring-merger corners it makes available
     that the sweep has passed (ed: records (sweep rank, t * 3 + corner, the corner's other
-    face edge) of open throats and finite kd, by edge (CSR ed_ptr) in rising rank, so the
-    passed ones, rank below dptr, come first; ed_k: kd). Available: both face edges at the
-    corner wet, both pores air at the level's start, the throat not filled. The sweep tests
-    the corners it has not passed itself, when it reaches them."""
+    face edge, the throat's two pores) of open throats and finite kd, by edge (CSR ed_ptr)
+    in rising rank, so the passed ones, rank below dptr, come first; the kd: dsk[rank]).
+    Available: both face edges at the corner wet, both pores air at the level's start, the
+    throat not filled. The sweep tests the corners it has not passed itself, when it
+    reaches them."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
-        if ed[k, 0] >= dptr:
+        r = ed[k, 0]
+        if r >= dptr:
             break
-        code = ed[k, 1]
-        t = code // 3
-        mm = code % 3
-        if not wet[ed[k, 2]] & WET or done_d[t, mm] or filled[t]:
+        if not wet[ed[k, 2]] & WET:
             continue
-        q0, q1 = tp[t, 0], tp[t, 1]
+        q0, q1 = ed[k, 3], ed[k, 4]
         if (ph[q0] | ph[q1]) & WATER:
             # air at the level's start only if filled in it, and then the throat can close
             # only at the level's own kappa (a passed corner's kd is at or above it; above,
             # it would wait for the next level and be invalid there)
-            if ed_k[k] != -hk[hk.size - 1] or not (
+            if dsk[r] != -hk[hk.size - 1] or not (
                     _air_at_start(q0, ph, fill_level, level)
                     and _air_at_start(q1, ph, fill_level, level)):
                 continue
+        code = ed[k, 1]
+        t = code // 3
+        mm = code % 3
+        if done_d[t, mm] or filled[t]:
+            continue
         done_d[t, mm] = True              # both its edges may get wet in one event: once
-        nh = _offer(hk, hv, hi, hpos, nh, -ed_k[k], 3 * m + t, m)
+        nh = _offer(hk, hv, hi, hpos, nh, -dsk[r], 3 * m + t, m)
     return nh
 
 
@@ -667,8 +674,8 @@ def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, use_d):
 
 @njit(cache=True)
 def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe,
-                    uthroat, tunit, tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, ed_k, dsk, dst, dse, lvl0, trapped0, kc_h, ce_h,
+                    uthroat, tu2, tf2, ec_ptr, ec, ec_p, ec_k,
+                    ed_ptr, ed, dsk, dst, dse, lvl0, trapped0, kc_h, ce_h,
                     c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
     """Run the cooperative imbibition from phases water0 and rings wet0, with the start's
     support levels lvl0 and trapped air trapped0 (`support_start`); see the module
@@ -732,8 +739,8 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     touched = np.empty(wet0.size, np.int32)
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
-        tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat, tunit,
-        tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_k, dsk, dst,
+        tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
+        tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk, dst,
         dse, kc_h, ce_h, kb,
         use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
         side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
@@ -758,8 +765,8 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
 
 
 @njit(cache=True)
-def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat, tunit,
-         tface, tu2, tf2, eid, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, ed_k, dsk, dst,
+def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
+         tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk, dst,
          dse, kc_h, ce_h, kb,
          use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
          side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
@@ -772,10 +779,9 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
     pt_ptr, pt_t, pt_y, pt_s = borrowed(pt_ptr), borrowed(pt_t), borrowed(pt_y), \
         borrowed(pt_s)
     t_half, pe_ptr, pe = borrowed(t_half), borrowed(pe_ptr), borrowed(pe)
-    uthroat, tunit, tface = borrowed(uthroat), borrowed(tunit), borrowed(tface)
-    tu2, tf2, eid = borrowed(tu2), borrowed(tf2), borrowed(eid)
+    uthroat, tu2, tf2 = borrowed(uthroat), borrowed(tu2), borrowed(tf2)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
-    ed_ptr, ed, ed_k = borrowed(ed_ptr), borrowed(ed), borrowed(ed_k)
+    ed_ptr, ed = borrowed(ed_ptr), borrowed(ed)
     dsk, dst, dse = borrowed(dsk), borrowed(dst), borrowed(dse)
     kc_h, ce_h, kb = borrowed(kc_h), borrowed(ce_h), borrowed(kb)
     ph = borrowed(ph)
@@ -792,7 +798,6 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         per_pore[2], per_pore[3], per_pore[4], per_pore[5], per_pore[6], per_pore[7], \
         per_pore[8]
     m = ph.size
-    nt = tp.shape[0]
     for p in range(m):
         if ph[p] & WATER:
             for k in range(pe_ptr[p], pe_ptr[p + 1]):
@@ -802,14 +807,14 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
     nd = dsk.size if use_d else 0
     dptr = 0              # the ring-merger corners in falling kd (dsk): those before dptr
     #                       have been passed (one that becomes available later: the heap)
-    for t in range(nt):              # the start: every face with connected water behind it
-        for s in range(2):           # (t_half[t, 1 - s]: the half-edge into side s; -1 none)
-            h = t_half[t, 1 - s]
-            if h >= 0 and ph[tp[t, 1 - s]] & CONNW:
-                nh = _on_face_water(h, tp[t, s], pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
+    for y0 in range(m):              # the start: every face with connected water behind it
+        if ph[y0] & CONNW:           # (the half-edges of y0 lead into the pores across)
+            for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
+                nh = _on_face_water(k, pt_y[k], pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
                                     uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
                                     side_st, done_b, m, hk, hv, hi, hpos, nh)
     n_restash = 0
+    q0 = q1 = np.int32(0)        # a closing throat's pores
     nlev = 0
     stamp = 0
     n_expanded = 0
@@ -819,9 +824,11 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         kh = -hk[0] if nh > 0 else -np.inf
         ks = -np.inf
         while dptr < nd and dsk[dptr] >= kh:
-            t = dst[dptr]
+            # available: both face edges wet, both pores air (at a level's start, air at
+            # its start is air: dse carries the throat's pores), the throat not filled
             if wet[dse[dptr, 0]] & wet[dse[dptr, 1]] & WET and \
-                    _valid(3 * m + t, m, ph, filled, tp, fill_level, level):
+                    (ph[dse[dptr, 2]] | ph[dse[dptr, 3]]) & WATER == 0 and \
+                    not filled[dst[dptr]]:
                 ks = dsk[dptr]
                 break
             wet[dse[dptr, 0]] |= PASSED_D
@@ -846,9 +853,15 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                     stash_v[nst] = x
                     nst += 1
                     continue
+                if x < 3 * m:
+                    if ph[x % m] & (WATER | TRAPPED):  # (`_valid`)
+                        continue
+                else:
+                    t = x - 3 * m
+                    q0, q1 = tp[t, 0], tp[t, 1]
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
                 t = dst[dptr]
-                e0, e1 = dse[dptr, 0], dse[dptr, 1]
+                e0, e1, q0, q1 = dse[dptr, 0], dse[dptr, 1], dse[dptr, 2], dse[dptr, 3]
                 wet[e0] |= PASSED_D
                 wet[e1] |= PASSED_D
                 dptr += 1
@@ -857,8 +870,9 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                 x = 3 * m + t
             else:
                 break
-            if not _valid(x, m, ph, filled, tp, fill_level, level):
-                continue
+            if x >= 3 * m and (filled[t] or not (_air_at_start(q0, ph, fill_level, level)
+                                                 and _air_at_start(q1, ph, fill_level, level))):
+                continue                               # (`_valid`, with the pores at hand)
             nnew = 0
             nw = 0
             if x < 3 * m:
@@ -890,23 +904,20 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                 throat_level[t] = level
                 changed_t[nct] = t
                 nct += 1
-                newly[0] = tp[t, 0]
-                newly[1] = tp[t, 1]
+                newly[0] = q0
+                newly[1] = q1
                 nnew = -2                           # re-evaluate both pores, no spreading
-                u, f = tunit[t], tface[t]
-                for mm in range(3):
-                    a = FACES[f, mm]
-                    b = FACES[f, (mm + 1) % 3]
-                    g = eid[u, EIDX[a, b]]
+                for mm in range(3):                 # the edges of its face
+                    g = t_half[t, 2 + mm]
                     if not wet[g] & WET:
                         wet[g] |= WET
                         touched[nw] = g
                         nw += 1
             # ---- push the candidates the change made available
             if nnew == -2:
-                if tp[t, 0] != tp[t, 1]:
+                if q0 != q1:
                     for side in range(2):
-                        nh = _on_face_water(t_half[t, 1 - side], tp[t, side], pt_t, pt_s, tp,
+                        nh = _on_face_water(t_half[t, 1 - side], newly[side], pt_t, pt_s, tp,
                                             t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h, wet,
                                             filled, ph, kb, use_b, use_c, side_st, done_b,
                                             m, hk, hv, hi, hpos, nh)
@@ -924,7 +935,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                     nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled,
                                       ph, side_st, m, hk, hv, hi, hpos, nh)
                 if use_d and wet[g] & PASSED_D:
-                    nh = _on_edge_wet_d(g, ed_ptr, ed, ed_k, tp, filled, ph, fill_level,
+                    nh = _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level,
                                         level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
         if nh > 0 and hv[0] < 3 * m:         # the next event's pore, most likely: its lines

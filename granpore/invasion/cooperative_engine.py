@@ -88,9 +88,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     lvl0, trapped0 = _start_support(network, conv, tab, water0, "d" in mech, s_pore, s_link)
     out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
-                tab["uthroat"], tab["tunit"], tab["tface"], tab["tu2"], tab["tf2"],
-                tab["eid"], tab["ec_ptr"], tab["ec"], tab["ec_p"], tab["ec_k"],
-                tab["ed_ptr"], tab["ed"], tab["ed_k"], tab["dsk"],
+                tab["uthroat"], tab["tu2"], tab["tf2"], tab["ec_ptr"], tab["ec"],
+                tab["ec_p"], tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["dsk"],
                 tab["dst"], tab["dse"], lvl0, trapped0, tab["kc_h"], tab["ce_h"],
                 tab["c_side"], geometry.kb, "b" in mech and tab["any_b"],
                 "c" in mech, "d" in mech, water0,
@@ -221,9 +220,10 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     per global edge the finite candidates its ring completes (CSR): (c) as h * 3 + corner
     (the edge is the ring edge of that corner of half-edge h's face; with its pore and kc),
     (d) as t * 3 + corner of open throats (the edge is one of the two face edges at that
-    corner of throat t's face; with the other one, kd and the corner's rank in the sweep,
-    in rising rank), a byte per edge telling which of the two lists it has, and the corners
-    in falling kd with their two face edges. Kept for the network they were built for (the
+    corner of throat t's face; with the other one, the throat's two pores and the corner's
+    rank in the sweep, in rising rank; the kd is the sweep's), and the corners in falling
+    kd with their two face edges and pores; per throat one row of its two half-edges and
+    its face's three edges. Kept for the network they were built for (the
     same object; another one rebuilds them)."""
     from ._coop_engine import EIDX, FACES
 
@@ -238,9 +238,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
                          f"below {big}")
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
     out = {"tp": np.ascontiguousarray(tp, IDX), "t_open": throat_open(network)}
-    for key, a in (("uthroat", geometry.unit_throat), ("tunit", geometry.throat_unit),
-                   ("tface", geometry.throat_face), ("eid", geometry.edge_id)):
-        out[key] = np.ascontiguousarray(a, IDX)
+    out["uthroat"] = np.ascontiguousarray(geometry.unit_throat, IDX)
     # pore -> open throats to another pore (closed throats and self-loops never link a
     # phase): the throat, the pore across it and that pore's side of the throat
     ot = np.flatnonzero(throat_open(network) & (tp[:, 0] != tp[:, 1]))
@@ -248,10 +246,17 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["pt_t"] = np.ascontiguousarray(np.repeat(ot, 2)[order], IDX)
     out["pt_y"] = np.ascontiguousarray(tp[ot][:, ::-1].ravel()[order], IDX)
     out["pt_s"] = np.ascontiguousarray(np.tile([1, 0], ot.size)[order], IDX)
-    t_half = np.full((nt, 2), -1, IDX)               # each throat's two CSR positions
+    # per throat one 32-byte row: its two CSR positions (-1: none), the three edges of its
+    # face (-1: no face), so a closing throat reads one line
+    t_half = np.full((nt, 8), -1, IDX)
     pos = np.empty(2 * ot.size, np.int64)
     pos[order] = np.arange(2 * ot.size)
-    t_half[ot] = pos.reshape(-1, 2)
+    t_half[ot, :2] = pos.reshape(-1, 2)
+    tu, tf = geometry.throat_unit, geometry.throat_face
+    has = np.flatnonzero((tu >= 0) & (tf >= 0))
+    for mm in range(3):
+        t_half[has, 2 + mm] = geometry.edge_id[tu[has], EIDX[FACES[tf[has], mm],
+                                                             FACES[tf[has], (mm + 1) % 3]]]
     out["t_half"] = t_half
     # pore -> the edges of its units, each once
     ne = geometry.edge_kappa_max.size
@@ -298,14 +303,15 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
             codes.append(tt * 3 + k)
             kval.append(geometry.kd[tu[tt], tf[tt], k])
     # every ring-merger corner in falling kd (the kernel sweeps them; rank: the position),
-    # with its two face edges
+    # with its two face edges and its throat's two pores
     code = np.concatenate(codes[::2]).astype(np.int64)          # each corner once
     kd = np.concatenate(kval[::2]).astype(np.float64)
     order = np.argsort(-kd, kind="stable")
     out["dsk"] = np.ascontiguousarray(kd[order])
     out["dst"] = np.ascontiguousarray(code[order] // 3, IDX)
-    out["dse"] = np.ascontiguousarray(np.stack([np.concatenate(keys[::2])[order],
-                                                np.concatenate(other[::2])[order]], 1), IDX)
+    out["dse"] = np.ascontiguousarray(np.column_stack(          # its face edges, pores
+        [np.concatenate(keys[::2])[order], np.concatenate(other[::2])[order],
+         tp[code[order] // 3]]), IDX)
     out["t_kd"] = np.full(nt, -np.inf)                 # each throat's largest kd
     np.maximum.at(out["t_kd"], out["dst"], out["dsk"])
     rank = np.empty(order.size, np.int64)
@@ -317,10 +323,11 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     key = np.concatenate(keys).astype(np.int64)
     by_rank = np.argsort(rank, kind="stable")      # (_csr's stable sort keeps it per edge)
     ptr, order = _csr(key[by_rank], by_rank, ne)
-    # records (rank, t * 3 + corner, other edge) in one row: the kernel reads them together
+    # records (rank, t * 3 + corner, other edge, the throat's two pores) in one row: the
+    # kernel reads them together, and the pores first (the kd: dsk[rank])
     out["ed_ptr"] = ptr
-    out["ed"] = np.ascontiguousarray(np.stack([rank[order], np.concatenate(codes)[order],
-                                               np.concatenate(other)[order]], 1), IDX)
-    out["ed_k"] = np.ascontiguousarray(np.concatenate(kval)[order], np.float64)
+    tcode = np.concatenate(codes)[order]
+    out["ed"] = np.ascontiguousarray(np.column_stack(
+        [rank[order], tcode, np.concatenate(other)[order], tp[tcode // 3]]), IDX)
     geometry._engine_tables = (weakref.ref(network), out)    # (another network: rebuilt)
     return out
