@@ -765,6 +765,41 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
 
 
 @njit(cache=True)
+def curve_parts(lev_k, kappa_start, gamma, fill_level, kind, throat_level, water, tp):
+    """The Curve's arrays from a run's levels, in one pass each: Pc [Pa] per level (the
+    running minimum of the level kappas from kappa_start, times gamma), per pore the Pc
+    that filled it (NaN: never) and its level as int64, the pores filled per criterion
+    (body, (b), (c)), per throat whether (d) closed it with air on both sides at the end
+    (snap-off), the number of throats closed and the throat levels as int64."""
+    n = lev_k.size
+    pc = np.empty(n)
+    run = kappa_start
+    for i in range(n):
+        run = min(run, lev_k[i])
+        pc[i] = run * gamma
+    m = fill_level.size
+    pore_pc = np.empty(m)
+    pore_event = np.empty(m, np.int64)
+    kinds = np.zeros(3, np.int64)
+    for p in range(m):
+        lv = fill_level[p]
+        pore_event[p] = lv
+        pore_pc[p] = pc[lv] if lv >= 0 else np.nan
+        if kind[p] >= 0:
+            kinds[kind[p]] += 1
+    nt = throat_level.size
+    snap = np.zeros(nt, np.bool_)
+    t_event = np.empty(nt, np.int64)
+    n_closed = 0
+    for t in range(nt):
+        t_event[t] = throat_level[t]
+        if throat_level[t] >= 0:
+            n_closed += 1
+            snap[t] = not water[tp[t, 0]] and not water[tp[t, 1]]
+    return pc, pore_pc, pore_event, kinds, snap, n_closed, t_event
+
+
+@njit(cache=True)
 def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
          tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk, dst,
          dse, kc_h, ce_h, kb,

@@ -75,7 +75,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     edges `wet0` (at curvature `kappa_initial` [1/m], for the ring water of the start);
     `mech` the mechanisms on. See `granpore.invasion.cooperative` (ring water:
     `granpore.invasion.ring_water`)."""
-    from ._coop_engine import cooperative_run
+    from ._coop_engine import cooperative_run, curve_parts
     from .graph import topology
 
     geometry.check(network, conv.advancing_angle_deg, mech)
@@ -85,7 +85,8 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
-    lvl0, trapped0 = _start_support(network, conv, tab, water0, "d" in mech, s_pore, s_link)
+    lvl0, trapped0, s0_vol = _start_support(network, conv, tab, water0, "d" in mech, s_pore,
+                                            s_link)
     out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tu2"], tab["tf2"], tab["ec_ptr"], tab["ec"],
@@ -97,24 +98,18 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 network.pore_volume, intl)
     (lev_k, lev_s, water, filled, trapped, connw, fill_level, kind, throat_level,
      trap_level, n_push, n_exp) = out
-    fill_level, throat_level = fill_level.astype(np.int64), throat_level.astype(np.int64)
     spec = _kept(tab, "specs", conv, lambda: asdict(conv))     # (numbers and strings)
     vint = _kept(tab, "once", "vint",                # the internal void volume [m^3]
                  lambda: float(network.pore_volume[intl].sum()))
-    run = np.minimum.accumulate(np.concatenate(
-        [[np.inf if pc_start is None else pc_start / gamma], lev_k]))[1:]
-    pc = run * gamma
+    pc, pore_pc, fill_level, kinds, snap, n_closed, throat_level = curve_parts(
+        lev_k, np.inf if pc_start is None else pc_start / gamma, gamma, fill_level, kind,
+        throat_level, water, tp)
     sat = lev_s / vint if vint > 0 else np.zeros_like(lev_s)
-    s0 = float(network.pore_volume[intl & water0].sum() / vint) if vint > 0 else 0.0
-    pore_pc = np.append(pc, np.nan)[fill_level]           # never filled (-1): NaN
-    kinds = np.bincount(kind + 1, minlength=4)[1:]         # (kind -1: not filled)
-    closed = np.flatnonzero(throat_level >= 0)
-    snap = np.zeros(network.n_throats, bool)               # closed with air on both sides
-    snap[closed] = ~water[tp[closed, 0]] & ~water[tp[closed, 1]]
+    s0 = s0_vol / vint if vint > 0 else 0.0
     stats = {"n_events": int(lev_k.size), "n_invaded": int(kinds.sum()),
              "cooperative": mechanisms_label(mech), "filled_by_body": int(kinds[0]),
              "filled_by_b": int(kinds[1]), "filled_by_c": int(kinds[2]),
-             "throats_closed": int(closed.size), "snap_off": int(snap.sum()),
+             "throats_closed": int(n_closed), "snap_off": int(snap.sum()),
              "heap_pushes": int(n_push), "trap_search_steps": int(n_exp),
              "restarts": 0}
     curve = Curve(
@@ -170,15 +165,18 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
 def _start_support(network: PoreNetwork, conv: Convention, tab: dict, water0: np.ndarray,
                    use_d: bool, s_pore: np.ndarray, s_link: np.ndarray):
     """The start's support levels and trapped air (`_coop_engine.support_start`; the trees'
-    keys s_pore, s_link of the convention), kept with the engine tables for the last
-    _N_STARTS starts (a start: the convention, whether ring merger is on, the start's
-    phases): a primary imbibition always starts from the same phases, and a main one from
-    those its drainage left."""
+    keys s_pore, s_link of the convention) and its internal water volume [m^3], kept with
+    the engine tables for the last _N_STARTS starts (a start: the convention, whether ring
+    merger is on, the start's phases): a primary imbibition always starts from the same
+    phases, and a main one from those its drainage left."""
     from ._coop_engine import support_start
 
-    return _kept(tab, "starts", (conv, use_d, water0.tobytes()),
-                 lambda: support_start(water0, network.pore_top, tab["pt_ptr"], tab["pt_y"],
-                                       s_pore, s_link, use_d), limit=_N_STARTS)
+    def make():
+        lvl, trapped = support_start(water0, network.pore_top, tab["pt_ptr"], tab["pt_y"],
+                                     s_pore, s_link, use_d)
+        return lvl, trapped, float(network.pore_volume[network.pore_internal & water0].sum())
+
+    return _kept(tab, "starts", (conv, use_d, water0.tobytes()), make, limit=_N_STARTS)
 
 
 _N_STARTS = 4          # starts whose support trees are kept per network
