@@ -833,6 +833,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         per_pore[2], per_pore[3], per_pore[4], per_pore[5], per_pore[6], per_pore[7], \
         per_pore[8]
     m = ph.size
+    ed_flat = ed.reshape(ed.size)                   # (for prefetch: 1-D)
     for p in range(m):
         if ph[p] & WATER:
             for k in range(pe_ptr[p], pe_ptr[p + 1]):
@@ -930,6 +931,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                         wet[g] |= WET
                         touched[nw] = g
                         nw += 1
+                        if use_d and wet[g] & PASSED_D:        # its (d) records: read below
+                            prefetch(ed_flat, ed_ptr[g] * 5)
             else:
                 t = x - 3 * m
                 filled[t] = True
