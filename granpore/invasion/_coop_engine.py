@@ -315,6 +315,23 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
 
 
 @njit(cache=True, inline="always")
+def _sweep(dptr, nd, kb, dsk, dst, dse, wet, ph, filled):
+    """Pass the ring-merger corners in falling kd (dsk, from dptr) down to kappa kb, marking
+    both face edges of each corner passed (PASSED_D), until one is available: both face
+    edges wet, both pores air (at a level's start, air at its start is air: dse carries
+    each corner's face edges and its throat's pores), the throat not filled. Returns (the
+    new dptr, that corner's kd or -inf)."""
+    while dptr < nd and dsk[dptr] >= kb:
+        if wet[dse[dptr, 0]] & wet[dse[dptr, 1]] & WET and \
+                (ph[dse[dptr, 2]] | ph[dse[dptr, 3]]) & WATER == 0 and not filled[dst[dptr]]:
+            return dptr, dsk[dptr]
+        wet[dse[dptr, 0]] |= PASSED_D
+        wet[dse[dptr, 1]] |= PASSED_D
+        dptr += 1
+    return dptr, -np.inf
+
+
+@njit(cache=True, inline="always")
 def _supported(x, lvl, umark, stamp, pt_ptr, pt_y, air_cut):
     """Whether air pore x keeps its support: it is a top pore, or an open air link leads to
     an air pore of lower support level that has not lost its own support this level."""
@@ -834,6 +851,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         per_pore[8]
     m = ph.size
     ed_flat = ed.reshape(ed.size)                   # (for prefetch: 1-D)
+    th_flat = t_half.reshape(t_half.size)
     for p in range(m):
         if ph[p] & WATER:
             for k in range(pe_ptr[p], pe_ptr[p + 1]):
@@ -858,18 +876,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         while nh > 0 and not _valid(hv[0], m, ph, filled, tp, fill_level, level):
             nh = _heap_pop(hk, hv, hi, hpos, nh)
         kh = -hk[0] if nh > 0 else -np.inf
-        ks = -np.inf
-        while dptr < nd and dsk[dptr] >= kh:
-            # available: both face edges wet, both pores air (at a level's start, air at
-            # its start is air: dse carries the throat's pores), the throat not filled
-            if wet[dse[dptr, 0]] & wet[dse[dptr, 1]] & WET and \
-                    (ph[dse[dptr, 2]] | ph[dse[dptr, 3]]) & WATER == 0 and \
-                    not filled[dst[dptr]]:
-                ks = dsk[dptr]
-                break
-            wet[dse[dptr, 0]] |= PASSED_D
-            wet[dse[dptr, 1]] |= PASSED_D
-            dptr += 1
+        dptr, ks = _sweep(dptr, nd, kh, dsk, dst, dse, wet, ph, filled)
         kap = max(kh, ks)
         if not (kap > 0):
             break
@@ -987,6 +994,15 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         n_restash += nst
         for i in range(nst):
             nh = _offer(hk, hv, hi, hpos, nh, stash_k[i], stash_v[i], m)
+        if nd:
+            # the sweep of the next level's start, down to the heap top as it is (the next
+            # level's heap threshold is at most that): the trapping below changes no
+            # corner's availability, and a corner found now has its throat's row fetched
+            # while the trapping runs
+            dptr, ks = _sweep(dptr, nd, -hk[0] if nh > 0 else -np.inf, dsk, dst, dse, wet,
+                              ph, filled)
+            if ks > -np.inf:
+                prefetch(th_flat, dst[dptr] * 8)
         # ---- trapping after the level: only an air neighbour of higher level can have
         # had its support through what changed (a filled pore, a closed link)
         ns = 0
