@@ -315,15 +315,16 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
 
 
 @njit(cache=True, inline="always")
-def _sweep(dptr, nd, kb, dsk, dst, dse, wet, ph, filled):
+def _sweep(dptr, nd, kb, dsk, dse, wet, ph, filled):
     """Pass the ring-merger corners in falling kd (dsk, from dptr) down to kappa kb, marking
     both face edges of each corner passed (PASSED_D), until one is available: both face
     edges wet, both pores air (at a level's start, air at its start is air: dse carries
-    each corner's face edges and its throat's pores), the throat not filled. Returns (the
-    new dptr, that corner's kd or -inf)."""
+    each corner's face edges, its throat's pores and the throat, column 7), the throat not
+    filled. Returns (the new dptr, that corner's kd or -inf)."""
     while dptr < nd and dsk[dptr] >= kb:
         if wet[dse[dptr, 0]] & wet[dse[dptr, 1]] & WET and \
-                (ph[dse[dptr, 2]] | ph[dse[dptr, 3]]) & WATER == 0 and not filled[dst[dptr]]:
+                (ph[dse[dptr, 2]] | ph[dse[dptr, 3]]) & WATER == 0 and \
+                not filled[dse[dptr, 7]]:
             return dptr, dsk[dptr]
         wet[dse[dptr, 0]] |= PASSED_D
         wet[dse[dptr, 1]] |= PASSED_D
@@ -692,7 +693,7 @@ def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, use_d):
 @njit(cache=True)
 def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe,
                     uthroat, tu2, tf2, ec_ptr, ec, ec_p, ec_k,
-                    ed_ptr, ed, dsk, dst, dse, lvl0, trapped0, kc_h, ce_h,
+                    ed_ptr, ed, dsk, dse, lvl0, trapped0, kc_h, ce_h,
                     c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
     """Run the cooperative imbibition from phases water0 and rings wet0, with the start's
     support levels lvl0 and trapped air trapped0 (`support_start`); see the module
@@ -757,7 +758,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
         tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
-        tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk, dst,
+        tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
         dse, kc_h, ce_h, kb,
         use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
         side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
@@ -818,7 +819,7 @@ def curve_parts(lev_k, kappa_start, gamma, fill_level, kind, throat_level, water
 
 @njit(cache=True)
 def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
-         tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk, dst,
+         tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
          dse, kc_h, ce_h, kb,
          use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
          side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
@@ -834,7 +835,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
     uthroat, tu2, tf2 = borrowed(uthroat), borrowed(tu2), borrowed(tf2)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
     ed_ptr, ed = borrowed(ed_ptr), borrowed(ed)
-    dsk, dst, dse = borrowed(dsk), borrowed(dst), borrowed(dse)
+    dsk, dse = borrowed(dsk), borrowed(dse)
     kc_h, ce_h, kb = borrowed(kc_h), borrowed(ce_h), borrowed(kb)
     ph = borrowed(ph)
     filled, wet = borrowed(filled), borrowed(wet)
@@ -851,7 +852,6 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         per_pore[8]
     m = ph.size
     ed_flat = ed.reshape(ed.size)                   # (for prefetch: 1-D)
-    th_flat = t_half.reshape(t_half.size)
     for p in range(m):
         if ph[p] & WATER:
             for k in range(pe_ptr[p], pe_ptr[p + 1]):
@@ -868,7 +868,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                                     uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
                                     side_st, done_b, m, hk, hv, hi, hpos, nh)
     n_restash = 0
-    q0 = q1 = np.int32(0)        # a closing throat's pores
+    q0 = q1 = h0 = h1 = e0 = e1 = g3 = np.int32(0)   # a closing throat's pores, half-edges
+    #                                                  and face edges
     nlev = 0
     stamp = 0
     n_expanded = 0
@@ -876,7 +877,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
         while nh > 0 and not _valid(hv[0], m, ph, filled, tp, fill_level, level):
             nh = _heap_pop(hk, hv, hi, hpos, nh)
         kh = -hk[0] if nh > 0 else -np.inf
-        dptr, ks = _sweep(dptr, nd, kh, dsk, dst, dse, wet, ph, filled)
+        dptr, ks = _sweep(dptr, nd, kh, dsk, dse, wet, ph, filled)
         kap = max(kh, ks)
         if not (kap > 0):
             break
@@ -899,12 +900,14 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                 if x < 3 * m:
                     if ph[x % m] & (WATER | TRAPPED):  # (`_valid`)
                         continue
-                else:
+                else:                                  # (a late ring-merger corner)
                     t = x - 3 * m
                     q0, q1 = tp[t, 0], tp[t, 1]
+                    h0, h1 = t_half[t, 0], t_half[t, 1]
+                    e0, e1, g3 = t_half[t, 2], t_half[t, 3], t_half[t, 4]
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
-                t = dst[dptr]
                 e0, e1, q0, q1 = dse[dptr, 0], dse[dptr, 1], dse[dptr, 2], dse[dptr, 3]
+                h0, h1, g3, t = dse[dptr, 4], dse[dptr, 5], dse[dptr, 6], dse[dptr, 7]
                 wet[e0] |= PASSED_D
                 wet[e1] |= PASSED_D
                 dptr += 1
@@ -941,11 +944,11 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                         if use_d and wet[g] & PASSED_D:        # its (d) records: read below
                             prefetch(ed_flat, ed_ptr[g] * 5)
             else:
-                t = x - 3 * m
-                filled[t] = True
-                for j in range(2):                  # its half-edges no longer link air
-                    if t_half[t, j] >= 0:
-                        air_cut[t_half[t, j]] = True
+                filled[t] = True                    # (t, its pores, half-edges, face
+                if h0 >= 0:                         # edges: from the sweep's row or the
+                    air_cut[h0] = True              # throat's)
+                if h1 >= 0:                         # its half-edges no longer link air
+                    air_cut[h1] = True
                 throat_level[t] = level
                 changed_t[nct] = t
                 nct += 1
@@ -953,7 +956,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                 newly[1] = q1
                 nnew = -2                           # re-evaluate both pores, no spreading
                 for mm in range(3):                 # the edges of its face
-                    g = t_half[t, 2 + mm]
+                    g = e0 if mm == 0 else (e1 if mm == 1 else g3)
                     if not wet[g] & WET:
                         wet[g] |= WET
                         touched[nw] = g
@@ -962,10 +965,10 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
             if nnew == -2:
                 if q0 != q1:
                     for side in range(2):
-                        nh = _on_face_water(t_half[t, 1 - side], newly[side], pt_t, pt_s, tp,
-                                            t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h, wet,
-                                            filled, ph, kb, use_b, use_c, side_st, done_b,
-                                            m, hk, hv, hi, hpos, nh)
+                        nh = _on_face_water(h1 if side == 0 else h0, newly[side], pt_t, pt_s,
+                                            tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h,
+                                            wet, filled, ph, kb, use_b, use_c, side_st,
+                                            done_b, m, hk, hv, hi, hpos, nh)
             else:
                 for i in range(nnew):
                     y0 = newly[i]
@@ -999,10 +1002,19 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
             # level's heap threshold is at most that): the trapping below changes no
             # corner's availability, and a corner found now has its throat's row fetched
             # while the trapping runs
-            dptr, ks = _sweep(dptr, nd, -hk[0] if nh > 0 else -np.inf, dsk, dst, dse, wet,
-                              ph, filled)
-            if ks > -np.inf:
-                prefetch(th_flat, dst[dptr] * 8)
+            dptr, ks = _sweep(dptr, nd, -hk[0] if nh > 0 else -np.inf, dsk, dse, wet, ph,
+                              filled)
+            if ks > -np.inf:             # what its closure will read first
+                for j in range(2):
+                    q = dse[dptr, 2 + j]
+                    h = dse[dptr, 4 + j]
+                    prefetch(lvl, q)
+                    prefetch(hpos, q)
+                    if h >= 0:
+                        prefetch(pt_b, h)
+                        prefetch(side_st, h)
+                        prefetch(air_cut, h)
+                prefetch(throat_level, dse[dptr, 7])
         # ---- trapping after the level: only an air neighbour of higher level can have
         # had its support through what changed (a filled pore, a closed link)
         ns = 0

@@ -91,7 +91,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
                 tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tu2"], tab["tf2"], tab["ec_ptr"], tab["ec"],
                 tab["ec_p"], tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["dsk"],
-                tab["dst"], tab["dse"], lvl0, trapped0, tab["kc_h"], tab["ce_h"],
+                tab["dse"], lvl0, trapped0, tab["kc_h"], tab["ce_h"],
                 tab["c_side"], geometry.kb, "b" in mech and tab["any_b"],
                 "c" in mech, "d" in mech, water0,
                 network.pore_bottom, np.ascontiguousarray(wet0, bool), network.pore_top,
@@ -288,30 +288,34 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["ec_k"] = np.ascontiguousarray(kc_h[h, mm], np.float64)
     tu, tf = geometry.throat_unit, geometry.throat_face
     t = np.flatnonzero((tu >= 0) & (tf >= 0) & throat_open(network))
-    keys, codes, other, kval = [], [], [], []
+    keys, codes, other, kval, thirds = [], [], [], [], []
     for k in range(3):
         fin = np.isfinite(geometry.kd[tu[t], tf[t], k])
         tt = t[fin]
         c = FACES[tf[tt], k]
         e1 = geometry.edge_id[tu[tt], EIDX[c, FACES[tf[tt], (k + 1) % 3]]]
         e2 = geometry.edge_id[tu[tt], EIDX[c, FACES[tf[tt], (k + 2) % 3]]]
+        thirds.append(geometry.edge_id[tu[tt], EIDX[FACES[tf[tt], (k + 1) % 3],
+                                                    FACES[tf[tt], (k + 2) % 3]]])
         for e, o in ((e1, e2), (e2, e1)):
             keys.append(e)
             other.append(o)
             codes.append(tt * 3 + k)
             kval.append(geometry.kd[tu[tt], tf[tt], k])
     # every ring-merger corner in falling kd (the kernel sweeps them; rank: the position),
-    # with its two face edges and its throat's two pores
+    # one 32-byte row each with what the sweep tests and a closure reads: its two face
+    # edges, its throat's two pores, the throat's two half-edges (-1: none), the face's
+    # third edge and the throat
     code = np.concatenate(codes[::2]).astype(np.int64)          # each corner once
     kd = np.concatenate(kval[::2]).astype(np.float64)
     order = np.argsort(-kd, kind="stable")
     out["dsk"] = np.ascontiguousarray(kd[order])
-    out["dst"] = np.ascontiguousarray(code[order] // 3, IDX)
-    out["dse"] = np.ascontiguousarray(np.column_stack(          # its face edges, pores
-        [np.concatenate(keys[::2])[order], np.concatenate(other[::2])[order],
-         tp[code[order] // 3]]), IDX)
+    ct = code[order] // 3
+    out["dse"] = np.ascontiguousarray(np.column_stack(
+        [np.concatenate(keys[::2])[order], np.concatenate(other[::2])[order], tp[ct],
+         t_half[ct, :2], np.concatenate(thirds)[order], ct]), IDX)
     out["t_kd"] = np.full(nt, -np.inf)                 # each throat's largest kd
-    np.maximum.at(out["t_kd"], out["dst"], out["dsk"])
+    np.maximum.at(out["t_kd"], ct, out["dsk"])
     rank = np.empty(order.size, np.int64)
     rank[order] = np.arange(order.size)
     # per edge, its corners in rising rank (those the sweep has passed come first); each
