@@ -731,6 +731,14 @@ def edge_ring_limits(X, R, theta=0.0) -> np.ndarray:
     return UnitRings(X, R, theta).kappa_max
 
 
+def _just_below(k):
+    """A curvature a relative 1e-12 below k [1/m] (towards -inf, whatever the sign of k): the
+    top of a root bracket, kept inside the range where both interfaces exist (k is where
+    one of them ceases to)."""
+    k = np.asarray(k, float)
+    return np.where(k >= 0, k * (1.0 - 1e-12), k * (1.0 + 1e-12))
+
+
 def _root_in_kappa(g, k_lo, k_hi, scale, n_scan=16):
     """The first curvature below k_hi (the largest kappa in [k_lo, k_hi]) where g, positive
     while the interfaces are apart, reaches 0: a scan of n_scan points in asinh(kappa/scale)
@@ -768,7 +776,7 @@ def _merger_corners(X, R, rings):
             eb, ec = EDGE_INDEX[frozenset((a, b))], EDGE_INDEX[frozenset((a, cc))]
             scale = 1.0 / R[:, a]
             k_hi = np.minimum(rings.kappa_max[:, eb], rings.kappa_max[:, ec])
-            k_hi = np.where(np.isfinite(k_hi), k_hi * (1.0 - 1e-12), 1e9 * scale)
+            k_hi = np.where(np.isfinite(k_hi), _just_below(k_hi), 1e9 * scale)
             k_lo = np.maximum(rings.kappa_inf[:, eb], rings.kappa_inf[:, ec])
             k_lo = k_lo + 1e-9 * scale
             yield f, m, a, b, cc, alpha, eb, ec, scale, k_lo, k_hi
@@ -866,7 +874,7 @@ def meniscus_ring_curvature(X, R, theta=0.0, rings: UnitRings | None = None) -> 
         for m, k in enumerate(face):
             e = EDGE_INDEX[frozenset((k, f))]
             k_hi = np.minimum(kf[:, f], rings.kappa_max[:, e])
-            k_hi = k_hi * (1.0 - 1e-12)
+            k_hi = _just_below(k_hi)
             ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > ka)
             if not np.any(ok):
                 continue
@@ -894,7 +902,7 @@ def meniscus_ring_curvature_reference(X, R, theta=0.0,
         S, Rf = X[:, list(face)], R[:, list(face)]
         for m, k in enumerate(face):
             k_hi = np.minimum(kf[:, f], rings.kappa_max[:, EDGE_INDEX[frozenset((k, f))]])
-            k_hi = k_hi * (1.0 - 1e-12)
+            k_hi = _just_below(k_hi)
             ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > ka)
             if not np.any(ok):
                 continue
@@ -953,7 +961,7 @@ def meniscus_meniscus_curvature(X, R, theta=0.0) -> np.ndarray:
     E0, T0 = np.zeros((M, 1, 7)), np.zeros((M, 1, 2))      # no rings
     for e, (i, j) in enumerate(EDGES):
         f, h = [v for v in range(4) if v not in (i, j)]     # the faces opposite f and h
-        k_hi = np.minimum(kf[:, f], kf[:, h]) * (1.0 - 1e-12)
+        k_hi = _just_below(np.minimum(kf[:, f], kf[:, h]))
         k_lo = ka * (1.0 + _AFTER_HAINES)
         ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > k_lo)
         if not np.any(ok):
@@ -982,7 +990,7 @@ def meniscus_meniscus_curvature_reference(X, R, theta=0.0) -> np.ndarray:
         f, h = [v for v in range(4) if v not in (i, j)]     # the faces opposite f and h
         Sf, Rf = X[:, list(FACES[f])], R[:, list(FACES[f])]
         Sh, Rh = X[:, list(FACES[h])], R[:, list(FACES[h])]
-        k_hi = np.minimum(kf[:, f], kf[:, h]) * (1.0 - 1e-12)
+        k_hi = _just_below(np.minimum(kf[:, f], kf[:, h]))
         k_lo = ka * (1.0 + _AFTER_HAINES)
         ok = np.isfinite(k_hi) & np.isfinite(ka) & (k_hi > k_lo)
         if not np.any(ok):

@@ -472,3 +472,16 @@ def test_walled_network_units_with_a_wall_vertex_get_nan():
         assert np.all(np.isnan(v[:6]))
     assert np.all(np.isfinite(out[0][6:]))
     assert np.all(R[sel][6:] > 0) and np.all(np.isfinite(X[sel][6:]))
+
+
+def test_root_bracket_top_lies_below_the_limit_for_either_sign():
+    """The top of every root bracket is a relative 1e-12 below the curvature where an
+    interface ceases to exist, towards -inf, for negative limits (wide gaps) as for
+    positive ones; positive limits keep the bracket they always had."""
+    from granpore.invasion.ring_geometry import _just_below
+
+    k = np.array([-3.0e5, -1.0, 2.5, 4.0e4])
+    top = _just_below(k)
+    assert np.all(top < k)
+    np.testing.assert_allclose((k - top) / np.abs(k), 1e-12, rtol=1e-3)
+    assert np.array_equal(top[k > 0], k[k > 0] * (1.0 - 1e-12))
