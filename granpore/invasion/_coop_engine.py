@@ -107,6 +107,23 @@ WET, HAS_C, PASSED_D = 1, 2, 4
 
 
 @njit(cache=True, inline="always")
+def _pore_of(v, m):
+    """The pore of a pore item's heap value v = kind * m + pore (kind 0, 1, 2), by two
+    compares (a division would take tens of cycles, several times per event)."""
+    if v >= m:
+        v -= m
+        if v >= m:
+            v -= m
+    return v
+
+
+@njit(cache=True, inline="always")
+def _wrap(i, m):
+    """i modulo m for 0 <= i < 2 m (a circular queue's slot)."""
+    return i - m if i >= m else i
+
+
+@njit(cache=True, inline="always")
 def _sift_up(hk, hv, hi, hpos, i, k, v, it):
     """Place (key k, value v, item it) at heap slot i or above it (min-heap on (k, v))."""
     while i > 0:
@@ -157,7 +174,7 @@ def _offer(hk, hv, hi, hpos, n, k, v, m):
     could only fire at the next level), so the heap applies exactly what a heap of every
     candidate would. Returns the new size."""
     hpos[hpos.size - 1] += 1
-    it = v % m if v < 3 * m else v - 2 * m
+    it = _pore_of(v, m) if v < 3 * m else v - 2 * m
     i = hpos[it]
     if i >= 0:
         lev = hk[hk.size - 1]
@@ -213,7 +230,7 @@ def _valid(x, m, ph, filled, tp, fill_level, level):
     """Whether heap item x can still happen: its pore air and not trapped, or its throat open
     to air on both sides (at the level's start) and not filled."""
     if x < 3 * m:
-        return ph[x % m] & (WATER | TRAPPED) == 0
+        return ph[_pore_of(x, m)] & (WATER | TRAPPED) == 0
     t = x - 3 * m
     return (not filled[t]) and _air_at_start(tp[t, 0], ph, fill_level, level) \
         and _air_at_start(tp[t, 1], ph, fill_level, level)
@@ -364,13 +381,13 @@ def _trap_repair(seeds, ns, lvl, ph, pt_ptr, pt_y, air_cut, umark, vmark,
         x = seeds[i]
         if not inq[x]:
             inq[x] = True
-            wq[(head + cnt) % m] = x
+            wq[_wrap(head + cnt, m)] = x
             cnt += 1
     nu = 0
     steps = 0
     while cnt > 0:
         x = wq[head]
-        head = (head + 1) % m
+        head = _wrap(head + 1, m)
         cnt -= 1
         inq[x] = False
         if ph[x] & (WATER | TRAPPED) or umark[x] == stamp:
@@ -389,7 +406,7 @@ def _trap_repair(seeds, ns, lvl, ph, pt_ptr, pt_y, air_cut, umark, vmark,
             if lvl[z] > lx and not inq[z] and ph[z] & (WATER | TRAPPED) == 0 \
                     and umark[z] != stamp:
                 inq[z] = True
-                wq[(head + cnt) % m] = z
+                wq[_wrap(head + cnt, m)] = z
                 cnt += 1
     if nu == 0:
         return steps
@@ -898,7 +915,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                     nst += 1
                     continue
                 if x < 3 * m:
-                    if ph[x % m] & (WATER | TRAPPED):  # (`_valid`)
+                    if ph[_pore_of(x, m)] & (WATER | TRAPPED):  # (`_valid`)
                         continue
                 else:                                  # (a late ring-merger corner)
                     t = x - 3 * m
@@ -922,10 +939,10 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
             nnew = 0
             nw = 0
             if x < 3 * m:
-                p = x % m
+                p = _pore_of(x, m)
                 ph[p] |= WATER
                 fill_level[p] = level
-                pore_kind[p] = x // m
+                pore_kind[p] = (x - p) // m if x >= m else 0      # (b, c: rare)
                 changed_p[ncp] = p
                 ncp += 1
                 linked = False
@@ -987,7 +1004,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                                         level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
         hk[hk.size - 1] = np.nan
         if nh > 0 and hv[0] < 3 * m:         # the next event's pore, most likely: its lines
-            q = hv[0] % m
+            q = _pore_of(hv[0], m)
             k0 = pt_ptr[q]
             prefetch(pt_y, k0)
             prefetch(pt_b, k0)
