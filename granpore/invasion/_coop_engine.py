@@ -69,16 +69,22 @@ the loop. The per-edge (c) lists carry what their tests read (pore, threshold), 
 lists are records (rank, corner, partner edge, the throat's two pores: the phases are
 tested before any per-throat table is read), read only for an edge one of whose corners
 the sweep has passed (the sweep marks both face edges of each corner it passes, in their
-bytes, which it reads anyway); the sweep's own stream carries each corner's face edges
-and pores too, a closing throat reads its half-edges and face edges from one 32-byte row,
-and the trapping walks the same half-edges. Every index
-array is 32-bit (`cooperative_engine.IDX`; the driver checks the sizes). Laid out so, the
-runs at 4000 spheres take 0.75-0.9 of the time they took with one table per quantity and
-per-throat-side indexing. At the end of each level, the loop asks the CPU to fetch the
-lines the next event most likely reads (the heap top's pore: its half-edges, body
-thresholds, side states, edges and level; `granpore._numba.prefetch`), while the trapping
-runs: 0.88-0.95 of the time again (prefetching its neighbours' lines as well, or a
-throat's, gained nothing).
+bytes, which it reads anyway), and the trapping walks the same half-edges. The sweep's
+stream has one 32-byte row per corner with all its test and a closure read (face edges,
+pores, the throat's half-edges, the face's third edge, the throat), and a late corner's
+throat has one row of its half-edges and face edges. Every index array is 32-bit
+(`cooperative_engine.IDX`; the driver checks the sizes), and the loop divides by nothing
+(a pore item's pore from its heap value by two compares). Laid out so, the runs at 4000
+spheres take 0.75-0.9 of the time they took with one table per quantity and
+per-throat-side indexing. The loop also asks the CPU to fetch (`granpore._numba.prefetch`)
+what the next event will most likely read, while other work runs: at the end of each
+level, the heap top's pore (its half-edges, body thresholds, side states, edges and
+level); a filling pore, the (d) records of each edge it wets (read after its neighbours'
+offers); and the next level's start sweep is run before the trapping (which changes no
+corner's availability), down to the heap top as it stands, so that the corner it finds has
+its closure's lines (levels, heap slots, body thresholds, side states, cut flags, throat
+level) fetched while the trapping runs. Each: 0.88-0.97 of the time before it with ring
+merger (prefetching a filled pore's neighbours' lines as well gained nothing).
 """
 
 from __future__ import annotations
