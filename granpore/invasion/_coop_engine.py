@@ -714,7 +714,7 @@ def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, use_d):
 
 
 @njit(cache=True)
-def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe,
+def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe,
                     uthroat, tu2, tf2, ec_ptr, ec, ec_p, ec_k,
                     ed_ptr, ed, dsk, dse, lvl0, trapped0, kc_h, ce_h,
                     c_side, kb, use_b, use_c, use_d, water0, bottom, wet0, top, vol, intl):
@@ -780,7 +780,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, 
     touched = np.empty(wet0.size, np.int32)
     air_cut = np.zeros(pt_y.size, np.bool_)    # half-edges closed to air by a filled throat
     nlev, n_pushes, n_expanded = _run(
-        tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
+        tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
         dse, kc_h, ce_h, kb,
         use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
@@ -841,7 +841,7 @@ def curve_parts(lev_k, kappa_start, gamma, fill_level, kind, throat_level, water
 
 
 @njit(cache=True)
-def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat,
+def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
          tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
          dse, kc_h, ce_h, kb,
          use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
@@ -854,7 +854,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
     tp, t_open, pt_b = borrowed(tp), borrowed(t_open), borrowed(pt_b)
     pt_ptr, pt_t, pt_y, pt_s = borrowed(pt_ptr), borrowed(pt_t), borrowed(pt_y), \
         borrowed(pt_s)
-    t_half, pe_ptr, pe = borrowed(t_half), borrowed(pe_ptr), borrowed(pe)
+    t_row, pe_ptr, pe = borrowed(t_row), borrowed(pe_ptr), borrowed(pe)
     uthroat, tu2, tf2 = borrowed(uthroat), borrowed(tu2), borrowed(tf2)
     ec_ptr, ec, ec_p, ec_k = borrowed(ec_ptr), borrowed(ec), borrowed(ec_p), borrowed(ec_k)
     ed_ptr, ed = borrowed(ed_ptr), borrowed(ed)
@@ -926,8 +926,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_half, pe_ptr, pe, uthroat
                 else:                                  # (a late ring-merger corner)
                     t = x - 3 * m
                     q0, q1 = tp[t, 0], tp[t, 1]
-                    h0, h1 = t_half[t, 0], t_half[t, 1]
-                    e0, e1, g3 = t_half[t, 2], t_half[t, 3], t_half[t, 4]
+                    h0, h1 = t_row[t, 0], t_row[t, 1]
+                    e0, e1, g3 = t_row[t, 2], t_row[t, 3], t_row[t, 4]
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
                 e0, e1, q0, q1 = dse[dptr, 0], dse[dptr, 1], dse[dptr, 2], dse[dptr, 3]
                 h0, h1, g3, t = dse[dptr, 4], dse[dptr, 5], dse[dptr, 6], dse[dptr, 7]

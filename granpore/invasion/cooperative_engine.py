@@ -88,7 +88,7 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     lvl0, trapped0, s0_vol = _start_support(network, conv, tab, water0, "d" in mech, s_pore,
                                             s_link)
     out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
-                tab["pt_y"], tab["pt_s"], tab["t_half"], tab["pe_ptr"], tab["pe"],
+                tab["pt_y"], tab["pt_s"], tab["t_row"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tu2"], tab["tf2"], tab["ec_ptr"], tab["ec"],
                 tab["ec_p"], tab["ec_k"], tab["ed_ptr"], tab["ed"], tab["dsk"],
                 tab["dse"], lvl0, trapped0, tab["kc_h"], tab["ce_h"],
@@ -246,16 +246,16 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["pt_s"] = np.ascontiguousarray(np.tile([1, 0], ot.size)[order], IDX)
     # per throat one 32-byte row: its two CSR positions (-1: none), the three edges of its
     # face (-1: no face), so a closing throat reads one line
-    t_half = np.full((nt, 8), -1, IDX)
+    t_row = np.full((nt, 8), -1, IDX)
     pos = np.empty(2 * ot.size, np.int64)
     pos[order] = np.arange(2 * ot.size)
-    t_half[ot, :2] = pos.reshape(-1, 2)
+    t_row[ot, :2] = pos.reshape(-1, 2)
     tu, tf = geometry.throat_unit, geometry.throat_face
     has = np.flatnonzero((tu >= 0) & (tf >= 0))
-    for mm in range(3):
-        t_half[has, 2 + mm] = geometry.edge_id[tu[has], EIDX[FACES[tf[has], mm],
-                                                             FACES[tf[has], (mm + 1) % 3]]]
-    out["t_half"] = t_half
+    for mm in range(3):                 # face edge mm: its corners mm and mm + 1
+        t_row[has, 2 + mm] = geometry.edge_id[tu[has], EIDX[FACES[tf[has], mm],
+                                                            FACES[tf[has], (mm + 1) % 3]]]
+    out["t_row"] = t_row
     # pore -> the edges of its units, each once
     ne = geometry.edge_kappa_max.size
     pe = np.unique(np.repeat(geometry.unit_pore.astype(np.int64), 6) * ne
@@ -286,7 +286,6 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["ec"] = np.ascontiguousarray(h * 3 + mm, IDX)
     out["ec_p"] = np.ascontiguousarray(out["pt_y"][h], IDX)                 # its pore
     out["ec_k"] = np.ascontiguousarray(kc_h[h, mm], np.float64)
-    tu, tf = geometry.throat_unit, geometry.throat_face
     t = np.flatnonzero((tu >= 0) & (tf >= 0) & throat_open(network))
     keys, codes, other, kval, thirds = [], [], [], [], []
     for k in range(3):
@@ -295,8 +294,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
         c = FACES[tf[tt], k]
         e1 = geometry.edge_id[tu[tt], EIDX[c, FACES[tf[tt], (k + 1) % 3]]]
         e2 = geometry.edge_id[tu[tt], EIDX[c, FACES[tf[tt], (k + 2) % 3]]]
-        thirds.append(geometry.edge_id[tu[tt], EIDX[FACES[tf[tt], (k + 1) % 3],
-                                                    FACES[tf[tt], (k + 2) % 3]]])
+        thirds.append(t_row[tt, 2 + (k + 1) % 3])       # the face edge not at the corner
         for e, o in ((e1, e2), (e2, e1)):
             keys.append(e)
             other.append(o)
@@ -313,7 +311,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     ct = code[order] // 3
     out["dse"] = np.ascontiguousarray(np.column_stack(
         [np.concatenate(keys[::2])[order], np.concatenate(other[::2])[order], tp[ct],
-         t_half[ct, :2], np.concatenate(thirds)[order], ct]), IDX)
+         t_row[ct, :2], np.concatenate(thirds)[order], ct]), IDX)
     out["t_kd"] = np.full(nt, -np.inf)                 # each throat's largest kd
     np.maximum.at(out["t_kd"], ct, out["dsk"])
     rank = np.empty(order.size, np.int64)
