@@ -611,6 +611,9 @@ def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_bucke
     _unreached_air(trapped, lvl)
 
 
+CHUNK = 16                          # entries per chunk of the link tree's bucket stacks
+
+
 @njit(cache=True)
 def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_CLASSES):
     """Initial support levels when throats can close (ring merger, (d)): the depth of a
@@ -618,13 +621,20 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
     stay open longest (its class `lclass`, `support_classes`: a widest-path tree over the
     links). So the snap-offs, like the fillings, tend to cut leaves of the tree, and take
     no other pore's support. The air it does not reach is the start's trapped air (written
-    to trapped)."""
+    to trapped).
+
+    The links waiting are kept per bucket as a stack (the last pushed is taken first) of
+    chunks of CHUNK entries (far pore, the level it would get), so that taking one reads
+    the entry beside the one taken before, not three tables at a random link."""
     m = lvl.size
     _unseen_air(lvl, water)
-    ne = pt_y.size
-    enxt = np.empty(ne, np.int32)   # the links waiting, by bucket (linked lists)
-    elvl = np.empty(ne, np.int32)   # the level each would give its pore
-    head = np.full(n_buckets, -1, np.int32)     # bucket -> first waiting link
+    n_chunks = pt_y.size // CHUNK + n_buckets + 1
+    ent = np.empty((n_chunks * CHUNK, 2), np.int32)   # (far pore, its level) per entry
+    below = np.empty(n_chunks, np.int32)        # the chunk under each one in its stack
+    free = -1                                   # chunks given back (a stack of them)
+    fresh = 0                                   # chunks never used: fresh and above
+    top_c = np.full(n_buckets, -1, np.int32)    # bucket -> its top chunk
+    fill = np.zeros(n_buckets, np.int32)        # bucket -> entries in its top chunk
     cur = n_buckets                             # the lowest bucket that may hold one
     cnt = 0
     for x0 in range(m + 1):
@@ -640,15 +650,23 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
             if todo < 0:
                 if cnt == 0 or x0 < m:
                     break
-                while head[cur] < 0:
+                while top_c[cur] < 0:
                     cur += 1
-                k = head[cur]
-                head[cur] = enxt[k]
+                c = top_c[cur]
+                f = fill[cur] - 1
+                i = c * CHUNK + f
+                if f == 0:                      # the chunk is empty: give it back
+                    top_c[cur] = below[c]
+                    fill[cur] = CHUNK           # (a chunk under another is full)
+                    below[c] = free
+                    free = c
+                else:
+                    fill[cur] = f
                 cnt -= 1
-                y = pt_y[k]
+                y = ent[i, 0]
                 if lvl[y] != UNSEEN:
                     continue
-                lvl[y] = elvl[k]
+                lvl[y] = ent[i, 1]
                 todo = y
             x = todo
             todo = -1
@@ -657,8 +675,22 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
                 if lvl[y] != UNSEEN:
                     continue
                 b = lclass[k]
-                elvl[k] = lvl[x] + 1
-                _bucket_push(head, enxt, k, b)
+                c = top_c[b]
+                if c < 0 or fill[b] == CHUNK:   # a new top chunk for bucket b
+                    if free >= 0:
+                        nc = free
+                        free = below[nc]
+                    else:
+                        nc = fresh
+                        fresh += 1
+                    below[nc] = c
+                    top_c[b] = nc
+                    fill[b] = 0
+                    c = nc
+                i = c * CHUNK + fill[b]
+                ent[i, 0] = y
+                ent[i, 1] = lvl[x] + 1
+                fill[b] += 1
                 cur = min(cur, b)
                 cnt += 1
     _unreached_air(trapped, lvl)
