@@ -232,14 +232,21 @@ def _air_at_start(q, ph, fill_level, level):
 
 
 @njit(cache=True, inline="always")
+def _throat_can_close(t, q0, q1, filled, ph, fill_level, level):
+    """Whether throat t, between pores q0 and q1, can still close by ring merger: not
+    filled, and air on both sides at the level's start."""
+    return (not filled[t]) and _air_at_start(q0, ph, fill_level, level) \
+        and _air_at_start(q1, ph, fill_level, level)
+
+
+@njit(cache=True, inline="always")
 def _valid(x, m, ph, filled, tp, fill_level, level):
-    """Whether heap item x can still happen: its pore air and not trapped, or its throat open
-    to air on both sides (at the level's start) and not filled."""
+    """Whether heap item x can still happen: its pore air and not trapped, or its throat
+    able to close (`_throat_can_close`)."""
     if x < 3 * m:
         return ph[_pore_of(x, m)] & (WATER | TRAPPED) == 0
     t = x - 3 * m
-    return (not filled[t]) and _air_at_start(tp[t, 0], ph, fill_level, level) \
-        and _air_at_start(tp[t, 1], ph, fill_level, level)
+    return _throat_can_close(t, tp[t, 0], tp[t, 1], filled, ph, fill_level, level)
 
 
 @njit(cache=True, inline="always")
@@ -277,6 +284,19 @@ def _on_face_water(h, p, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, 
                                                            filled, ph):
                 done_b[u, e] = True
                 nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_B * m + p, m)
+    return nh
+
+
+@njit(cache=True, inline="always")
+def _on_water_pore(y0, pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h,
+                   ce_h, wet, filled, ph, kb, use_b, use_c, side_st, done_b, m, hk, hv, hi,
+                   hpos, nh):
+    """Pore y0 holds connected water (at the start, or newly): each of its throats is a water
+    face of the pore across (`_on_face_water` through each half-edge of y0)."""
+    for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
+        nh = _on_face_water(k, pt_y[k], pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat,
+                            kc_h, ce_h, wet, filled, ph, kb, use_b, use_c, side_st, done_b,
+                            m, hk, hv, hi, hpos, nh)
     return nh
 
 
@@ -917,11 +937,10 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
     dptr = 0              # the ring-merger corners in falling kd (dsk): those before dptr
     #                       have been passed (one that becomes available later: the heap)
     for y0 in range(m):              # the start: every face with connected water behind it
-        if ph[y0] & CONNW:           # (the half-edges of y0 lead into the pores across)
-            for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
-                nh = _on_face_water(k, pt_y[k], pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
-                                    uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
-                                    side_st, done_b, m, hk, hv, hi, hpos, nh)
+        if ph[y0] & CONNW:
+            nh = _on_water_pore(y0, pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
+                                uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
+                                side_st, done_b, m, hk, hv, hi, hpos, nh)
     n_restash = 0
     q0 = q1 = h0 = h1 = e0 = e1 = g3 = np.int32(0)   # a closing throat's pores, half-edges
     #                                                  and face edges
@@ -971,8 +990,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                 x = 3 * m + t
             else:
                 break
-            if x >= 3 * m and (filled[t] or not (_air_at_start(q0, ph, fill_level, level)
-                                                 and _air_at_start(q1, ph, fill_level, level))):
+            if x >= 3 * m and not _throat_can_close(t, q0, q1, filled, ph, fill_level, level):
                 continue                               # (`_valid`, with the pores at hand)
             nnew = 0
             nw = 0
@@ -997,7 +1015,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                         touched[nw] = g
                         nw += 1
                         if use_d and wet[g] & PASSED_D:        # its (d) records: read below
-                            prefetch(ed_flat, ed_ptr[g] * 5)
+                            prefetch(ed_flat, ed_ptr[g] * ed.shape[1])
             else:
                 filled[t] = True                    # (t, its pores, half-edges, face
                 if h0 >= 0:                         # edges: from the sweep's row or the
@@ -1026,12 +1044,10 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                                             done_b, m, hk, hv, hi, hpos, nh)
             else:
                 for i in range(nnew):
-                    y0 = newly[i]
-                    for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
-                        nh = _on_face_water(k, pt_y[k], pt_t, pt_s, tp, t_open, pt_b, tu2,
-                                            tf2, uthroat, kc_h, ce_h, wet, filled, ph, kb,
-                                            use_b, use_c, side_st, done_b, m, hk, hv, hi,
-                                            hpos, nh)
+                    nh = _on_water_pore(newly[i], pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b,
+                                        tu2, tf2, uthroat, kc_h, ce_h, wet, filled, ph, kb,
+                                        use_b, use_c, side_st, done_b, m, hk, hv, hi, hpos,
+                                        nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c and wet[g] & HAS_C:
