@@ -74,7 +74,9 @@ stream has one 32-byte row per corner with all its test and a closure read (face
 pores, the throat's half-edges, the face's third edge, the throat), and a late corner's
 throat has one row of its half-edges and face edges. Every index array is 32-bit
 (`cooperative_engine.IDX`; the driver checks the sizes), and the loop divides by nothing
-(a pore item's pore from its heap value by two compares). Laid out so, the runs at 4000
+(a pore item's pore from its heap value by two compares). The heap is 4-ary, one
+16-byte row (key, value) per entry, each slot's four children in one 64-byte line, and
+an entry's item follows from its value (no item table). Laid out so, the runs at 4000
 spheres take 0.75-0.9 of the time they took with one table per quantity and
 per-throat-side indexing. The loop also asks the CPU to fetch (`granpore._numba.prefetch`)
 what the next event will most likely read, while other work runs: at the end of each
@@ -130,82 +132,116 @@ def _wrap(i, m):
 
 
 @njit(cache=True, inline="always")
-def _sift_up(hk, hv, hi, hpos, i, k, v, it):
-    """Place (key k, value v, item it) at heap slot i or above it (min-heap on (k, v))."""
+def _item(v, m):
+    """The heap item of value v: pore v % m for a pore's candidate (v < 3 m), m + throat for
+    a throat's (v = 3 m + throat)."""
+    return _pore_of(v, m) if v < 3 * m else v - 2 * m
+
+
+@njit(cache=True, inline="always")
+def _sift_up(hq, hpos, i, k, v, it, m):
+    """Place (key k, value v, item it) at heap slot i or above it (4-ary min-heap on (k, v),
+    hq[slot] = (k, v): the parent of slot i is (i - 1) >> 2)."""
     while i > 0:
-        p = (i - 1) >> 1
-        if hk[p] < k or (hk[p] == k and hv[p] <= v):
+        p = (i - 1) >> 2
+        kp = hq[p, 0]
+        vp = hq[p, 1]
+        if kp < k or (kp == k and vp <= v):
             break
-        hk[i] = hk[p]
-        hv[i] = hv[p]
-        hi[i] = hi[p]
-        hpos[hi[i]] = i
+        hq[i, 0] = kp
+        hq[i, 1] = vp
+        hpos[_item(np.int64(vp), m)] = i
         i = p
-    hk[i] = k
-    hv[i] = v
-    hi[i] = it
+    hq[i, 0] = k
+    hq[i, 1] = v
     hpos[it] = i
 
 
 @njit(cache=True, inline="always")
-def _sift_down(hk, hv, hi, hpos, n, i, k, v, it):
-    """Place (key k, value v, item it) at heap slot i or below it."""
+def _sift_down(hq, hpos, n, i, k, v, it, m):
+    """Place (key k, value v, item it) at heap slot i or below it (the children of slot i:
+    4 i + 1 to 4 i + 4, one cache line)."""
     while True:
-        c = 2 * i + 1
+        c = 4 * i + 1
         if c >= n:
             break
-        if c + 1 < n and (hk[c + 1] < hk[c] or (hk[c + 1] == hk[c] and hv[c + 1] < hv[c])):
-            c += 1
-        if k < hk[c] or (k == hk[c] and v <= hv[c]):
+        bk = hq[c, 0]
+        bv = hq[c, 1]
+        for j in range(c + 1, min(c + 4, n)):
+            kj = hq[j, 0]
+            vj = hq[j, 1]
+            if kj < bk or (kj == bk and vj < bv):
+                c = j
+                bk = kj
+                bv = vj
+        if k < bk or (k == bk and v <= bv):
             break
-        hk[i] = hk[c]
-        hv[i] = hv[c]
-        hi[i] = hi[c]
-        hpos[hi[i]] = i
+        hq[i, 0] = bk
+        hq[i, 1] = bv
+        hpos[_item(np.int64(bv), m)] = i
         i = c
-    hk[i] = k
-    hv[i] = v
-    hi[i] = it
+    hq[i, 0] = k
+    hq[i, 1] = v
     hpos[it] = i
 
 
 @njit(cache=True, inline="always")
-def _offer(hk, hv, hi, hpos, n, k, v, m):
-    """Offer candidate (key k, value v) to the indexed min-heap (hk, hv, hi; hpos: each
-    item's slot, -1 out; the last element of hpos counts the offers, that of hk holds the
-    key of the level being applied, NaN outside a level). Items: pore v % m for v < 3 m
-    (v = kind * m + pore), throat v - 3 m as item m + throat. An item in the heap keeps its
-    smallest (k, v), except at the level's own key: an entry there stays, and an offer there
-    replaces a better one (a candidate equal to the level fills in the level; a better one
-    could only fire at the next level), so the heap applies exactly what a heap of every
-    candidate would. Returns the new size."""
+def _offer(hq, hpos, n, k, v, m):
+    """Offer candidate (key k, value v) to the indexed min-heap hq (rows (key, value), the
+    value exact as a float; hpos: each item's slot, -1 out; the last element of hpos counts
+    the offers, the last row of hq holds the key of the level being applied, NaN outside a
+    level). Items (`_item`): pore v % m for v < 3 m (v = kind * m + pore), throat v - 3 m
+    as item m + throat. An item in the heap keeps its smallest (k, v), except at the level's
+    own key: an entry there stays, and an offer there replaces a better one (a candidate
+    equal to the level fills in the level; a better one could only fire at the next
+    level), so the heap applies exactly what a heap of every candidate would; (k, v) order
+    every item, so the pops do not depend on the heap's shape. Returns the new size."""
     hpos[hpos.size - 1] += 1
-    it = _pore_of(v, m) if v < 3 * m else v - 2 * m
+    it = _item(v, m)
     i = hpos[it]
+    fv = np.float64(v)
     if i >= 0:
-        lev = hk[hk.size - 1]
-        if k == hk[i]:
-            if v < hv[i]:
-                _sift_up(hk, hv, hi, hpos, i, k, v, it)
-        elif k < hk[i]:
-            if hk[i] != lev:               # an entry at the level's key stays: it fills now
-                _sift_up(hk, hv, hi, hpos, i, k, v, it)
+        lev = hq[hq.shape[0] - 1, 0]
+        ki = hq[i, 0]
+        if k == ki:
+            if fv < hq[i, 1]:
+                _sift_up(hq, hpos, i, k, fv, it, m)
+        elif k < ki:
+            if ki != lev:                  # an entry at the level's key stays: it fills now
+                _sift_up(hq, hpos, i, k, fv, it, m)
         elif k == lev:
-            _sift_down(hk, hv, hi, hpos, n, i, k, v, it)
+            _sift_down(hq, hpos, n, i, k, fv, it, m)
         return n
-    _sift_up(hk, hv, hi, hpos, n, k, v, it)
+    _sift_up(hq, hpos, n, k, fv, it, m)
     return n + 1
 
 
 @njit(cache=True, inline="always")
-def _heap_pop(hk, hv, hi, hpos, n):
-    """Remove the top (read hk[0], hv[0] first); return the new size."""
-    hpos[hi[0]] = -1
+def _heap_pop(hq, hpos, n, m):
+    """Remove the top (read `_top_key`, `_top_value` first); return the new size."""
+    hpos[_item(_top_value(hq), m)] = -1
     n -= 1
     if n == 0:
         return 0
-    _sift_down(hk, hv, hi, hpos, n, 0, hk[n], hv[n], hi[n])
+    vn = hq[n, 1]
+    _sift_down(hq, hpos, n, 0, hq[n, 0], vn, _item(np.int64(vn), m), m)
     return n
+
+
+@njit(cache=True, inline="always")
+def _top_key(hq):
+    return hq[0, 0]
+
+
+@njit(cache=True, inline="always")
+def _top_value(hq):
+    return np.int64(hq[0, 1])
+
+
+@njit(cache=True, inline="always")
+def _level_key(hq):
+    """The key of the level being applied (NaN outside a level)."""
+    return hq[hq.shape[0] - 1, 0]
 
 
 @njit(cache=True, inline="always")
@@ -251,7 +287,7 @@ def _valid(x, m, ph, filled, tp, fill_level, level):
 
 @njit(cache=True, inline="always")
 def _on_face_water(h, p, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h, wet,
-                   filled, ph, kb, use_b, use_c, side_st, done_b, m, hk, hv, hi, hpos, nh):
+                   filled, ph, kb, use_b, use_c, side_st, done_b, m, hq, hpos, nh):
     """The throat of half-edge h (`pt_t[h]`, into pore p = `pt_y[h]`, its side `pt_s[h]`) has
     just become a water face of p (the other side's water got connected, or the throat filled;
     it is open and no self-loop): push p's body candidate through it (pt_b) and the (c) and
@@ -263,14 +299,14 @@ def _on_face_water(h, p, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, 
     if not st & 1:
         st |= 1
         side_st[h] = st
-        nh = _offer(hk, hv, hi, hpos, nh, -pt_b[h], BODY * m + p, m)
+        nh = _offer(hq, hpos, nh, -pt_b[h], BODY * m + p, m)
     if use_c and st & 2:
         for mm in range(3):
             v = kc_h[h, mm]
             if v == v and not st & (4 << mm) and wet[ce_h[h, mm]] & WET:
                 st |= 4 << mm
                 side_st[h] = st
-                nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_C * m + p, m)
+                nh = _offer(hq, hpos, nh, -v, KIND_C * m + p, m)
     if use_b:
         t, s = pt_t[h], pt_s[h]
         u, f = tu2[t, s], tf2[t, s]
@@ -283,26 +319,26 @@ def _on_face_water(h, p, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, 
             if v == v and not done_b[u, e] and _face_water(u, g, p, uthroat, tp, t_open,
                                                            filled, ph):
                 done_b[u, e] = True
-                nh = _offer(hk, hv, hi, hpos, nh, -v, KIND_B * m + p, m)
+                nh = _offer(hq, hpos, nh, -v, KIND_B * m + p, m)
     return nh
 
 
 @njit(cache=True, inline="always")
 def _on_water_pore(y0, pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat, kc_h,
-                   ce_h, wet, filled, ph, kb, use_b, use_c, side_st, done_b, m, hk, hv, hi,
+                   ce_h, wet, filled, ph, kb, use_b, use_c, side_st, done_b, m, hq,
                    hpos, nh):
     """Pore y0 holds connected water (at the start, or newly): each of its throats is a water
     face of the pore across (`_on_face_water` through each half-edge of y0)."""
     for k in range(pt_ptr[y0], pt_ptr[y0 + 1]):
         nh = _on_face_water(k, pt_y[k], pt_t, pt_s, tp, t_open, pt_b, tu2, tf2, uthroat,
                             kc_h, ce_h, wet, filled, ph, kb, use_b, use_c, side_st, done_b,
-                            m, hk, hv, hi, hpos, nh)
+                            m, hq, hpos, nh)
     return nh
 
 
 @njit(cache=True, inline="always")
-def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_st, m, hk, hv,
-                 hi, hpos, nh):
+def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_st, m, hq,
+                 hpos, nh):
     """Edge g has just got a ring: push the (c) candidates whose ring edge it is (listed in
     ec as h * 3 + corner: the corner of the face of half-edge h's throat on the side of its
     pore, finite kc only, with that pore and kc) where that face already has water behind
@@ -317,13 +353,13 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_s
         st = side_st[h]
         if not st & (4 << mm) and _throat_water(pt_t[h], p, tp, t_open, filled, ph):
             side_st[h] = st | (4 << mm)
-            nh = _offer(hk, hv, hi, hpos, nh, -ec_k[k], KIND_C * m + p, m)
+            nh = _offer(hq, hpos, nh, -ec_k[k], KIND_C * m + p, m)
     return nh
 
 
 @njit(cache=True, inline="always")
 def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_d,
-                   dptr, m, hk, hv, hi, hpos, nh):
+                   dptr, m, hq, hpos, nh):
     """Edge g has just got a ring and the sweep in falling kd has passed one of its corners
     (PASSED_D): offer to the heap (item 3 m + t) the ring-merger corners it makes available
     that the sweep has passed (ed: records (sweep rank, t * 3 + corner, the corner's other
@@ -343,7 +379,7 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
             # air at the level's start only if filled in it, and then the throat can close
             # only at the level's own kappa (a passed corner's kd is at or above it; above,
             # it would wait for the next level and be invalid there)
-            if dsk[r] != -hk[hk.size - 1] or not (
+            if dsk[r] != -_level_key(hq) or not (
                     _air_at_start(q0, ph, fill_level, level)
                     and _air_at_start(q1, ph, fill_level, level)):
                 continue
@@ -353,7 +389,7 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
         if done_d[t, mm] or filled[t]:
             continue
         done_d[t, mm] = True              # both its edges may get wet in one event: once
-        nh = _offer(hk, hv, hi, hpos, nh, -dsk[r], 3 * m + t, m)
+        nh = _offer(hq, hpos, nh, -dsk[r], 3 * m + t, m)
     return nh
 
 
@@ -817,10 +853,14 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, p
     if use_d:
         cap += 3 * nt
     ns_cap = 4 * nt + 2
-    hk = np.empty(m + nt + 1, np.float64)      # the heap holds each pore and throat once;
-    hk[m + nt] = np.nan                        # the last: the key of the current level
-    hv = np.empty(m + nt, np.int32)
-    hi = np.empty(m + nt, np.int32)
+    # the heap: one row (key, value) per pore and throat at most, 4-ary, laid so that each
+    # slot's four children share one 64-byte line; a last row holds the key of the level
+    # being applied
+    hq_buf = np.empty((m + nt + 4, 2), np.float64)
+    lines = np.int64(hq_buf.ctypes.data) // 16 + 1
+    o = (4 - lines % 4) % 4                    # slot 1 (the root's children) line-aligned
+    hq = hq_buf[o:o + m + nt + 1]
+    hq[m + nt, 0] = np.nan
     hpos = np.full(m + nt + 1, -1, np.int32)   # each item's slot; the last: offers counted
     hpos[m + nt] = 0
     stash_k = np.empty(cap, np.float64)
@@ -836,7 +876,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, p
         tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
         dse, kc_h, ce_h, kb,
         use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
-        side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
+        side_st, done_b, done_d, hq, hpos, stash_k, stash_v, lev_k,
         per_pore, in_queue, seeds, changed_t, touched, air_cut)
     water = (ph & WATER) != 0
     trapped = (ph & TRAPPED) != 0
@@ -897,7 +937,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
          tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
          dse, kc_h, ce_h, kb,
          use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
-         side_st, done_b, done_d, hk, hv, hi, hpos, stash_k, stash_v, lev_k,
+         side_st, done_b, done_d, hq, hpos, stash_k, stash_v, lev_k,
          per_pore, in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, candidates offered, pores examined by the trapping)). Every array
@@ -917,7 +957,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
     trap_level, fill_level = borrowed(trap_level), borrowed(fill_level)
     pore_kind, throat_level = borrowed(pore_kind), borrowed(throat_level)
     side_st, done_b, done_d = borrowed(side_st), borrowed(done_b), borrowed(done_d)
-    hk, hv, hi, hpos = borrowed(hk), borrowed(hv), borrowed(hi), borrowed(hpos)
+    hq, hpos = borrowed(hq), borrowed(hpos)
     stash_k, stash_v = borrowed(stash_k), borrowed(stash_v)
     lev_k = borrowed(lev_k)
     per_pore, in_queue, seeds = borrowed(per_pore), borrowed(in_queue), borrowed(seeds)
@@ -940,7 +980,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         if ph[y0] & CONNW:
             nh = _on_water_pore(y0, pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
                                 uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
-                                side_st, done_b, m, hk, hv, hi, hpos, nh)
+                                side_st, done_b, m, hq, hpos, nh)
     n_restash = 0
     q0 = q1 = h0 = h1 = e0 = e1 = g3 = np.int32(0)   # a closing throat's pores, half-edges
     #                                                  and face edges
@@ -948,24 +988,24 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
     stamp = 0
     n_expanded = 0
     while True:
-        while nh > 0 and not _valid(hv[0], m, ph, filled, tp, fill_level, level):
-            nh = _heap_pop(hk, hv, hi, hpos, nh)
-        kh = -hk[0] if nh > 0 else -np.inf
+        while nh > 0 and not _valid(_top_value(hq), m, ph, filled, tp, fill_level, level):
+            nh = _heap_pop(hq, hpos, nh, m)
+        kh = -_top_key(hq) if nh > 0 else -np.inf
         dptr, ks = _sweep(dptr, nd, kh, dsk, dse, wet, ph, filled)
         kap = max(kh, ks)
         if not (kap > 0):
             break
-        hk[hk.size - 1] = -kap
+        hq[hq.shape[0] - 1, 0] = -kap               # (`_level_key`)
         # ---- one level at kappa = kap: every event at exactly kap, also those that
         # become available during the level; those above kap wait for the next level
         ncp = 0
         nct = 0
         nst = 0
         while True:
-            if nh > 0 and -hk[0] >= kap:
-                pend_k = hk[0]
-                x = hv[0]
-                nh = _heap_pop(hk, hv, hi, hpos, nh)
+            if nh > 0 and -_top_key(hq) >= kap:
+                pend_k = _top_key(hq)
+                x = _top_value(hq)
+                nh = _heap_pop(hq, hpos, nh, m)
                 if -pend_k > kap:                      # above the level: next level
                     stash_k[nst] = pend_k
                     stash_v[nst] = x
@@ -1041,24 +1081,24 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                         nh = _on_face_water(h1 if side == 0 else h0, newly[side], pt_t, pt_s,
                                             tp, t_open, pt_b, tu2, tf2, uthroat, kc_h, ce_h,
                                             wet, filled, ph, kb, use_b, use_c, side_st,
-                                            done_b, m, hk, hv, hi, hpos, nh)
+                                            done_b, m, hq, hpos, nh)
             else:
                 for i in range(nnew):
                     nh = _on_water_pore(newly[i], pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b,
                                         tu2, tf2, uthroat, kc_h, ce_h, wet, filled, ph, kb,
-                                        use_b, use_c, side_st, done_b, m, hk, hv, hi, hpos,
+                                        use_b, use_c, side_st, done_b, m, hq, hpos,
                                         nh)
             for i in range(nw):
                 g = touched[i]
                 if use_c and wet[g] & HAS_C:
                     nh = _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled,
-                                      ph, side_st, m, hk, hv, hi, hpos, nh)
+                                      ph, side_st, m, hq, hpos, nh)
                 if use_d and wet[g] & PASSED_D:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level,
-                                        level, wet, done_d, dptr, m, hk, hv, hi, hpos, nh)
-        hk[hk.size - 1] = np.nan
-        if nh > 0 and hv[0] < 3 * m:         # the next event's pore, most likely: its lines
-            q = _pore_of(hv[0], m)
+                                        level, wet, done_d, dptr, m, hq, hpos, nh)
+        hq[hq.shape[0] - 1, 0] = np.nan
+        if nh > 0 and _top_value(hq) < 3 * m:    # the next event's pore, most likely: its lines
+            q = _pore_of(_top_value(hq), m)
             k0 = pt_ptr[q]
             prefetch(pt_y, k0)
             prefetch(pt_b, k0)
@@ -1067,13 +1107,13 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
             prefetch(lvl, q)
         n_restash += nst
         for i in range(nst):
-            nh = _offer(hk, hv, hi, hpos, nh, stash_k[i], stash_v[i], m)
+            nh = _offer(hq, hpos, nh, stash_k[i], stash_v[i], m)
         if nd:
             # the sweep of the next level's start, down to the heap top as it is (the next
             # level's heap threshold is at most that): the trapping below changes no
             # corner's availability, and a corner found now has its throat's row fetched
             # while the trapping runs
-            dptr, ks = _sweep(dptr, nd, -hk[0] if nh > 0 else -np.inf, dsk, dse, wet, ph,
+            dptr, ks = _sweep(dptr, nd, -_top_key(hq) if nh > 0 else -np.inf, dsk, dse, wet, ph,
                               filled)
             if ks > -np.inf:             # what its closure will read first
                 for j in range(2):

@@ -311,7 +311,9 @@ def test_ring_merger_once_per_throat_face():
 def test_indexed_heap_pops_what_a_heap_of_every_candidate_would():
     """The engine's heap holds each pore and throat once, at its best candidate: popping it
     gives, item by item, the first entries of a plain heap of every candidate (heapq), ties
-    (equal keys) included; and an entry at the level's own key stays there."""
+    (equal keys) included, with the heap's shape checked after every step (each slot's
+    children, 4 i + 1 to 4 i + 4, not before it; every item's slot); and an entry at the
+    level's own key stays there."""
     import heapq
 
     from granpore.invasion._coop_engine import _heap_pop, _offer
@@ -323,10 +325,8 @@ def test_indexed_heap_pops_what_a_heap_of_every_candidate_would():
         return v % m if v < 3 * m else v - 2 * m
 
     for _ in range(60):
-        hk = np.empty(m + nt + 1)
-        hk[-1] = np.nan
-        hv = np.empty(m + nt, np.int64)
-        hi = np.empty(m + nt, np.int64)
+        hq = np.empty((m + nt + 1, 2))
+        hq[-1, 0] = np.nan
         hpos = np.full(m + nt + 1, -1, np.int64)
         hpos[-1] = 0
         n, plain, offers = 0, [], 0
@@ -335,12 +335,12 @@ def test_indexed_heap_pops_what_a_heap_of_every_candidate_would():
                 v = int(rng.integers(0, 3 * m + nt))        # kind * m + pore, or 3 m + throat
                 k = -float(rng.integers(0, 5))             # few keys: many ties
                 heapq.heappush(plain, (k, v))
-                n = _offer(hk, hv, hi, hpos, n, k, v, m)
+                n = _offer(hq, hpos, n, k, v, m)
                 offers += 1
             elif plain:
                 want = heapq.heappop(plain)
-                got = (hk[0], hv[0])
-                n = _heap_pop(hk, hv, hi, hpos, n)
+                got = (hq[0, 0], int(hq[0, 1]))
+                n = _heap_pop(hq, hpos, n, m)
                 assert got == want
                 # the popped item is applied or invalid: its other entries are dropped
                 it = item(want[1])
@@ -349,14 +349,16 @@ def test_indexed_heap_pops_what_a_heap_of_every_candidate_would():
                 assert n == len({item(e[1]) for e in plain})
             else:
                 assert n == 0
+            rows = [tuple(r) for r in hq[:n]]
+            assert all(rows[(i - 1) // 4] <= rows[i] for i in range(1, n))
+            assert all(hpos[item(int(hq[i, 1]))] == i for i in range(n))
         assert hpos[-1] == offers
     # the level's key: an entry there stays, an offer there replaces a better one
-    hk = np.empty(3)
-    hk[-1] = -2.0
-    hv, hi = np.empty(2, np.int64), np.empty(2, np.int64)
+    hq = np.empty((3, 2))
+    hq[-1, 0] = -2.0
     hpos = np.array([-1, -1, 0])
-    n = _offer(hk, hv, hi, hpos, 0, -2.0, 0, 2)      # pore 0 at the level
-    n = _offer(hk, hv, hi, hpos, n, -5.0, 2, 2)      # a better one: the level's stays
-    n = _offer(hk, hv, hi, hpos, n, -5.0, 1, 2)      # pore 1, better than the level
-    n = _offer(hk, hv, hi, hpos, n, -2.0, 3, 2)      # pore 1 at the level: replaces it
-    assert n == 2 and sorted(hk[:2]) == [-2.0, -2.0]
+    n = _offer(hq, hpos, 0, -2.0, 0, 2)      # pore 0 at the level
+    n = _offer(hq, hpos, n, -5.0, 2, 2)      # a better one: the level's stays
+    n = _offer(hq, hpos, n, -5.0, 1, 2)      # pore 1, better than the level
+    n = _offer(hq, hpos, n, -2.0, 3, 2)      # pore 1 at the level: replaces it
+    assert n == 2 and sorted(hq[:2, 0]) == [-2.0, -2.0]
