@@ -239,12 +239,6 @@ def _top_value(hq):
 
 
 @njit(cache=True, inline="always")
-def _level_key(hq):
-    """The key of the level being applied (NaN outside a level)."""
-    return hq[hq.shape[0] - 1, 0]
-
-
-@njit(cache=True, inline="always")
 def _face_water(u, f, p, uthroat, tp, t_open, filled, ph):
     """Whether face f of unit u (in pore p) has water behind it: its throat is open and
     filled, or its other pore holds connected water (ph: the phase bytes)."""
@@ -358,8 +352,15 @@ def _on_edge_wet(g, ec_ptr, ec, ec_p, ec_k, pt_t, tp, t_open, filled, ph, side_s
 
 
 @njit(cache=True, inline="always")
+def _prefetch_records(g, ed_ptr, ed_flat, w):
+    """Ask for every cache line of edge g's (d) records (rows of w int32 in ed_flat)."""
+    for i in range(ed_ptr[g] * w, ed_ptr[g + 1] * w, 16):
+        prefetch(ed_flat, i)
+
+
+@njit(cache=True, inline="always")
 def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_d,
-                   dptr, m, hq, hpos, nh):
+                   dptr, r_lo, m, hq, hpos, nh):
     """Edge g has just got a ring and the sweep in falling kd has passed one of its corners
     (PASSED_D): offer to the heap (item 3 m + t) the ring-merger corners it makes available
     that the sweep has passed (ed: records (sweep rank, t * 3 + corner, the corner's other
@@ -367,7 +368,8 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
     in rising rank, so the passed ones, rank below dptr, come first; the kd: dsk[rank]).
     Available: both face edges at the corner wet, both pores air at the level's start, the
     throat not filled. The sweep tests the corners it has not passed itself, when it
-    reaches them."""
+    reaches them. r_lo: the first rank at the level's kappa (the passed corners below it
+    have a larger kd; `_level_rank`)."""
     for k in range(ed_ptr[g], ed_ptr[g + 1]):
         r = ed[k, 0]
         if r >= dptr:
@@ -379,7 +381,7 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
             # air at the level's start only if filled in it, and then the throat can close
             # only at the level's own kappa (a passed corner's kd is at or above it; above,
             # it would wait for the next level and be invalid there)
-            if dsk[r] != -_level_key(hq) or not (
+            if r < r_lo or not (
                     _air_at_start(q0, ph, fill_level, level)
                     and _air_at_start(q1, ph, fill_level, level)):
                 continue
@@ -394,6 +396,18 @@ def _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level, level, wet, done_
 
 
 @njit(cache=True, inline="always")
+def _level_rank(dptr, dsk, kap):
+    """The first rank of the corners at kappa kap, the level's (every corner the sweep has
+    passed, below dptr, has kd at or above it, and so does every one it passes in the
+    level): ranks from it have kd == kap, so a record's rank tells it without reading
+    its kd."""
+    r = dptr
+    while r > 0 and dsk[r - 1] == kap:
+        r -= 1
+    return r
+
+
+@njit(cache=True, inline="always")
 def _sweep(dptr, nd, kb, dsk, dse, wet, ph, filled):
     """Pass the ring-merger corners in falling kd (dsk, from dptr) down to kappa kb, marking
     both face edges of each corner passed (PASSED_D), until one is available: both face
@@ -401,12 +415,13 @@ def _sweep(dptr, nd, kb, dsk, dse, wet, ph, filled):
     each corner's face edges, its throat's pores and the throat, column 7), the throat not
     filled. Returns (the new dptr, that corner's kd or -inf)."""
     while dptr < nd and dsk[dptr] >= kb:
-        if wet[dse[dptr, 0]] & wet[dse[dptr, 1]] & WET and \
+        e0, e1 = dse[dptr, 0], dse[dptr, 1]
+        if wet[e0] & wet[e1] & WET and \
                 (ph[dse[dptr, 2]] | ph[dse[dptr, 3]]) & WATER == 0 and \
                 not filled[dse[dptr, 7]]:
             return dptr, dsk[dptr]
-        wet[dse[dptr, 0]] |= PASSED_D
-        wet[dse[dptr, 1]] |= PASSED_D
+        wet[e0] |= PASSED_D
+        wet[e1] |= PASSED_D
         dptr += 1
     return dptr, -np.inf
 
@@ -995,7 +1010,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         kap = max(kh, ks)
         if not (kap > 0):
             break
-        hq[hq.shape[0] - 1, 0] = -kap               # (`_level_key`)
+        r_lo = _level_rank(dptr, dsk, kap)
+        hq[hq.shape[0] - 1, 0] = -kap      # the level's key (`_offer`)
         # ---- one level at kappa = kap: every event at exactly kap, also those that
         # become available during the level; those above kap wait for the next level
         ncp = 0
@@ -1055,7 +1071,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                         touched[nw] = g
                         nw += 1
                         if use_d and wet[g] & PASSED_D:        # its (d) records: read below
-                            prefetch(ed_flat, ed_ptr[g] * ed.shape[1])
+                            _prefetch_records(g, ed_ptr, ed_flat, ed.shape[1])
             else:
                 filled[t] = True                    # (t, its pores, half-edges, face
                 if h0 >= 0:                         # edges: from the sweep's row or the
@@ -1074,6 +1090,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                         wet[g] |= WET
                         touched[nw] = g
                         nw += 1
+                        if wet[g] & PASSED_D:
+                            _prefetch_records(g, ed_ptr, ed_flat, ed.shape[1])
             # ---- push the candidates the change made available
             if nnew == -2:
                 if q0 != q1:
@@ -1095,7 +1113,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                                       ph, side_st, m, hq, hpos, nh)
                 if use_d and wet[g] & PASSED_D:
                     nh = _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level,
-                                        level, wet, done_d, dptr, m, hq, hpos, nh)
+                                        level, wet, done_d, dptr, r_lo, m, hq, hpos,
+                                        nh)
         hq[hq.shape[0] - 1, 0] = np.nan
         if nh > 0 and _top_value(hq) < 3 * m:    # the next event's pore, most likely: its lines
             q = _pore_of(_top_value(hq), m)
