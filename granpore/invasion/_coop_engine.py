@@ -186,22 +186,51 @@ def _sift_down(hq, hpos, n, i, k, v, it, m):
 
 
 @njit(cache=True, inline="always")
+def _stash(hq, hpos, k, fv, it):
+    """Put (k, fv) of item it, not in the heap, in the stash (the rows from the heap's end,
+    up to the count in the last row's second column; hpos[it] = -2 - its row)."""
+    last = hq.shape[0] - 1
+    j = np.int64(hq[last, 1])
+    hq[j, 0] = k
+    hq[j, 1] = fv
+    hq[last, 1] = j + 1
+    hpos[it] = -2 - j
+
+
+@njit(cache=True, inline="always")
 def _offer(hq, hpos, n, k, v, m):
     """Offer candidate (key k, value v) to the indexed min-heap hq (rows (key, value), the
     value exact as a float; hpos: each item's slot, -1 out; the last element of hpos counts
     the offers, the last row of hq holds the key of the level being applied, NaN outside a
-    level). Items (`_item`): pore v % m for v < 3 m (v = kind * m + pore), throat v - 3 m
-    as item m + throat. An item in the heap keeps its smallest (k, v), except at the level's
-    own key: an entry there stays, and an offer there replaces a better one (a candidate
-    equal to the level fills in the level; a better one could only fire at the next
-    level), so the heap applies exactly what a heap of every candidate would; (k, v) order
-    every item, so the pops do not depend on the heap's shape. Returns the new size."""
+    level, and the end of the stash). Items (`_item`): pore v % m for v < 3 m (v = kind *
+    m + pore), throat v - 3 m as item m + throat. An item in the heap keeps its smallest
+    (k, v), except at the level's own key: an entry there stays, and an offer there
+    replaces a better one (a candidate equal to the level fills in the level; a better one
+    could only fire at the next level), so the heap applies exactly what a heap of every
+    candidate would; (k, v) order every item, so the pops do not depend on the heap's
+    shape. An item not in the heap offered above the level (k below its key) goes to the
+    stash, where the loop would put it when it popped it (`_stash`: the next level offers
+    it again), under the same rules. Returns the new size."""
     hpos[hpos.size - 1] += 1
     it = _item(v, m)
     i = hpos[it]
     fv = np.float64(v)
+    lev = hq[hq.shape[0] - 1, 0]
+    if i < -1:                             # in the stash, at row j
+        j = -2 - i
+        kj = hq[j, 0]
+        if k == kj:
+            if fv < hq[j, 1]:
+                hq[j, 1] = fv
+        elif k < kj:
+            hq[j, 0] = k
+            hq[j, 1] = fv
+        elif k == lev:                     # replaces it, at the level's key: fills now
+            hq[j, 0] = np.nan              # (a dead stash row)
+            _sift_up(hq, hpos, n, k, fv, it, m)
+            return n + 1
+        return n
     if i >= 0:
-        lev = hq[hq.shape[0] - 1, 0]
         ki = hq[i, 0]
         if k == ki:
             if fv < hq[i, 1]:
@@ -211,6 +240,9 @@ def _offer(hq, hpos, n, k, v, m):
                 _sift_up(hq, hpos, i, k, fv, it, m)
         elif k == lev:
             _sift_down(hq, hpos, n, i, k, fv, it, m)
+        return n
+    if k < lev:                            # above the level: the next level's
+        _stash(hq, hpos, k, fv, it)
         return n
     _sift_up(hq, hpos, n, k, fv, it, m)
     return n + 1
@@ -869,17 +901,16 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, p
         cap += 3 * nt
     ns_cap = 4 * nt + 2
     # the heap: one row (key, value) per pore and throat at most, 4-ary, laid so that each
-    # slot's four children share one 64-byte line; a last row holds the key of the level
-    # being applied
-    hq_buf = np.empty((m + nt + 4, 2), np.float64)
+    # slot's four children share one 64-byte line; then the stash (a level's entries above
+    # it); a last row holds the key of the level being applied and the stash's end
+    hq_buf = np.empty((m + nt + cap + 4, 2), np.float64)
     lines = np.int64(hq_buf.ctypes.data) // 16 + 1
     o = (4 - lines % 4) % 4                    # slot 1 (the root's children) line-aligned
-    hq = hq_buf[o:o + m + nt + 1]
-    hq[m + nt, 0] = np.nan
-    hpos = np.full(m + nt + 1, -1, np.int32)   # each item's slot; the last: offers counted
-    hpos[m + nt] = 0
-    stash_k = np.empty(cap, np.float64)
-    stash_v = np.empty(cap, np.int32)
+    hq = hq_buf[o:o + m + nt + cap + 1]
+    hq[m + nt + cap, 0] = np.nan
+    hq[m + nt + cap, 1] = m + nt
+    hpos = np.full(m + nt + 1, -1, np.int32)   # each item's slot (-2 - row: in the stash);
+    hpos[m + nt] = 0                           # the last: offers counted
     lev_k = np.empty(m + nt + 1, np.float64)
     in_queue = np.zeros(m, np.bool_)
     seeds = np.empty(ns_cap, np.int32)
@@ -891,7 +922,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, p
         tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
         dse, kc_h, ce_h, kb,
         use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
-        side_st, done_b, done_d, hq, hpos, stash_k, stash_v, lev_k,
+        side_st, done_b, done_d, hq, hpos, lev_k,
         per_pore, in_queue, seeds, changed_t, touched, air_cut)
     water = (ph & WATER) != 0
     trapped = (ph & TRAPPED) != 0
@@ -952,7 +983,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
          tu2, tf2, ec_ptr, ec, ec_p, ec_k, ed_ptr, ed, dsk,
          dse, kc_h, ce_h, kb,
          use_b, use_c, use_d, ph, filled, wet, trap_level, fill_level, pore_kind, throat_level,
-         side_st, done_b, done_d, hq, hpos, stash_k, stash_v, lev_k,
+         side_st, done_b, done_d, hq, hpos, lev_k,
          per_pore, in_queue, seeds, changed_t, touched, air_cut):
     """The event loop of `cooperative_run` on its arrays (state updated in place; returns
     (number of levels, candidates offered, pores examined by the trapping)). Every array
@@ -973,7 +1004,6 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
     pore_kind, throat_level = borrowed(pore_kind), borrowed(throat_level)
     side_st, done_b, done_d = borrowed(side_st), borrowed(done_b), borrowed(done_d)
     hq, hpos = borrowed(hq), borrowed(hpos)
-    stash_k, stash_v = borrowed(stash_k), borrowed(stash_v)
     lev_k = borrowed(lev_k)
     per_pore, in_queue, seeds = borrowed(per_pore), borrowed(in_queue), borrowed(seeds)
     changed_t, touched, air_cut = borrowed(changed_t), borrowed(touched), borrowed(air_cut)
@@ -981,6 +1011,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         per_pore[2], per_pore[3], per_pore[4], per_pore[5], per_pore[6], per_pore[7], \
         per_pore[8]
     m = ph.size
+    nt = tp.shape[0]
     ed_flat = ed.reshape(ed.size)                   # (for prefetch: 1-D)
     for p in range(m):
         if ph[p] & WATER:
@@ -1016,16 +1047,13 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         # become available during the level; those above kap wait for the next level
         ncp = 0
         nct = 0
-        nst = 0
         while True:
             if nh > 0 and -_top_key(hq) >= kap:
                 pend_k = _top_key(hq)
                 x = _top_value(hq)
                 nh = _heap_pop(hq, hpos, nh, m)
                 if -pend_k > kap:                      # above the level: next level
-                    stash_k[nst] = pend_k
-                    stash_v[nst] = x
-                    nst += 1
+                    _stash(hq, hpos, pend_k, np.float64(x), _item(x, m))
                     continue
                 if x < 3 * m:
                     if ph[_pore_of(x, m)] & (WATER | TRAPPED):  # (`_valid`)
@@ -1124,9 +1152,16 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
             prefetch(side_st, k0)
             prefetch(pe, pe_ptr[q])
             prefetch(lvl, q)
-        n_restash += nst
-        for i in range(nst):
-            nh = _offer(hq, hpos, nh, stash_k[i], stash_v[i], m)
+        s0 = m + nt
+        s1 = np.int64(hq[hq.shape[0] - 1, 1])
+        hq[hq.shape[0] - 1, 1] = s0
+        for j in range(s0, s1):                # the stash, to the heap (dead rows: NaN)
+            kx = hq[j, 0]
+            if kx == kx:
+                x = np.int64(hq[j, 1])
+                hpos[_item(x, m)] = -1
+                nh = _offer(hq, hpos, nh, kx, x, m)
+                n_restash += 1
         if nd:
             # the sweep of the next level's start, down to the heap top as it is (the next
             # level's heap threshold is at most that): the trapping below changes no

@@ -354,11 +354,15 @@ def test_indexed_heap_pops_what_a_heap_of_every_candidate_would():
             assert all(hpos[item(int(hq[i, 1]))] == i for i in range(n))
         assert hpos[-1] == offers
     # the level's key: an entry there stays, an offer there replaces a better one
-    hq = np.empty((3, 2))
-    hq[-1, 0] = -2.0
+    hq = np.empty((2 + 4 + 1, 2))       # heap rows (m = 2 items), stash rows, the last row
+    hq[-1] = (-2.0, 2)                   # the level's key, the stash's end
     hpos = np.array([-1, -1, 0])
     n = _offer(hq, hpos, 0, -2.0, 0, 2)      # pore 0 at the level
     n = _offer(hq, hpos, n, -5.0, 2, 2)      # a better one: the level's stays
-    n = _offer(hq, hpos, n, -5.0, 1, 2)      # pore 1, better than the level
+    n = _offer(hq, hpos, n, -5.0, 1, 2)      # pore 1, above the level: to the stash
+    assert n == 1 and hpos[1] == -2 - 2 and tuple(hq[2]) == (-5.0, 1.0) and hq[-1, 1] == 3
+    n = _offer(hq, hpos, n, -4.0, 1, 2)      # a worse one above the level: no change
+    assert tuple(hq[2]) == (-5.0, 1.0)
     n = _offer(hq, hpos, n, -2.0, 3, 2)      # pore 1 at the level: replaces it
-    assert n == 2 and sorted(hq[:2, 0]) == [-2.0, -2.0]
+    assert n == 2 and sorted(hq[:2, 0]) == [-2.0, -2.0] and hpos[1] in (0, 1)
+    assert np.isnan(hq[2, 0])                # (its stash row is dead)
