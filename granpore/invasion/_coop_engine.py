@@ -76,7 +76,12 @@ throat has one row of its half-edges and face edges. Every index array is 32-bit
 (`cooperative_engine.IDX`; the driver checks the sizes), and the loop divides by nothing
 (a pore item's pore from its heap value by two compares). The heap is 4-ary, one
 16-byte row (key, value) per entry, each slot's four children in one 64-byte line, and
-an entry's item follows from its value (no item table). Laid out so, the runs at 4000
+an entry's item follows from its value (no item table). A candidate offered above the
+level goes to the stash (rows after the heap's) unless its item is in the heap, and the
+next level, which the stash's best entry opens (every stash entry is above every heap
+entry), takes that entry as its first event and puts the rest in the heap: an entry above
+its level no longer rises to the heap's top twice and is popped twice (0.92-0.95 of the
+time with ring merger on merged pores). Laid out so, the runs at 4000
 spheres take 0.75-0.9 of the time they took with one table per quantity and
 per-throat-side indexing. The loop also asks the CPU to fetch (`granpore._numba.prefetch`)
 what the next event will most likely read, while other work runs: at the end of each
@@ -195,6 +200,17 @@ def _stash(hq, hpos, k, fv, it):
     hq[j, 1] = fv
     hq[last, 1] = j + 1
     hpos[it] = -2 - j
+
+
+@njit(cache=True, inline="always")
+def _stash_min(hq, s0, s1):
+    """The stash row (from s0 to s1) of the smallest live (k, v), -1: none (dead rows: NaN)."""
+    j = -1
+    for i in range(s0, s1):
+        k = hq[i, 0]
+        if k == k and (j < 0 or k < hq[j, 0] or (k == hq[j, 0] and hq[i, 1] < hq[j, 1])):
+            j = i
+    return j
 
 
 @njit(cache=True, inline="always")
@@ -1027,16 +1043,44 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
             nh = _on_water_pore(y0, pt_ptr, pt_y, pt_t, pt_s, tp, t_open, pt_b, tu2, tf2,
                                 uthroat, kc_h, ce_h, wet, filled, ph, kb, use_b, use_c,
                                 side_st, done_b, m, hq, hpos, nh)
-    n_restash = 0
     q0 = q1 = h0 = h1 = e0 = e1 = g3 = np.int32(0)   # a closing throat's pores, half-edges
     #                                                  and face edges
     nlev = 0
     stamp = 0
     n_expanded = 0
+    last = hq.shape[0] - 1
+    s0 = m + nt                      # the stash's first row
     while True:
-        while nh > 0 and not _valid(_top_value(hq), m, ph, filled, tp, fill_level, level):
-            nh = _heap_pop(hq, hpos, nh, m)
-        kh = -_top_key(hq) if nh > 0 else -np.inf
+        # the last level's stash is above every heap entry: its best valid entry opens the
+        # level and is its first event (the invalid ones before it dropped, as the heap
+        # would pop them); the rest join the heap
+        first = -1
+        kh = -np.inf
+        s1 = np.int64(hq[last, 1])
+        if s1 > s0:
+            while True:
+                j = _stash_min(hq, s0, s1)
+                if j < 0:
+                    break
+                x = np.int64(hq[j, 1])
+                kx = hq[j, 0]
+                hpos[_item(x, m)] = -1
+                hq[j, 0] = np.nan
+                if _valid(x, m, ph, filled, tp, fill_level, level):
+                    first = x
+                    kh = -kx
+                    break
+            for j in range(s0, s1):
+                kx = hq[j, 0]
+                if kx == kx:
+                    _sift_up(hq, hpos, nh, kx, hq[j, 1], _item(np.int64(hq[j, 1]), m), m)
+                    nh += 1
+            hq[last, 1] = s0
+        if first < 0:
+            while nh > 0 and not _valid(_top_value(hq), m, ph, filled, tp, fill_level,
+                                        level):
+                nh = _heap_pop(hq, hpos, nh, m)
+            kh = -_top_key(hq) if nh > 0 else -np.inf
         dptr, ks = _sweep(dptr, nd, kh, dsk, dse, wet, ph, filled)
         kap = max(kh, ks)
         if not (kap > 0):
@@ -1048,7 +1092,15 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         ncp = 0
         nct = 0
         while True:
-            if nh > 0 and -_top_key(hq) >= kap:
+            if first >= 0:                             # the stash's best (valid)
+                x = first
+                first = -1
+                if x >= 3 * m:
+                    t = x - 3 * m
+                    q0, q1 = tp[t, 0], tp[t, 1]
+                    h0, h1 = t_row[t, 0], t_row[t, 1]
+                    e0, e1, g3 = t_row[t, 2], t_row[t, 3], t_row[t, 4]
+            elif nh > 0 and -_top_key(hq) >= kap:
                 pend_k = _top_key(hq)
                 x = _top_value(hq)
                 nh = _heap_pop(hq, hpos, nh, m)
@@ -1152,23 +1204,14 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
             prefetch(side_st, k0)
             prefetch(pe, pe_ptr[q])
             prefetch(lvl, q)
-        s0 = m + nt
-        s1 = np.int64(hq[hq.shape[0] - 1, 1])
-        hq[hq.shape[0] - 1, 1] = s0
-        for j in range(s0, s1):                # the stash, to the heap (dead rows: NaN)
-            kx = hq[j, 0]
-            if kx == kx:
-                x = np.int64(hq[j, 1])
-                hpos[_item(x, m)] = -1
-                nh = _offer(hq, hpos, nh, kx, x, m)
-                n_restash += 1
+        j = _stash_min(hq, s0, np.int64(hq[last, 1]))     # (the next level's, if any)
         if nd:
             # the sweep of the next level's start, down to the heap top as it is (the next
             # level's heap threshold is at most that): the trapping below changes no
             # corner's availability, and a corner found now has its throat's row fetched
             # while the trapping runs
-            dptr, ks = _sweep(dptr, nd, -_top_key(hq) if nh > 0 else -np.inf, dsk, dse, wet, ph,
-                              filled)
+            k_next = -hq[j, 0] if j >= 0 else (-_top_key(hq) if nh > 0 else -np.inf)
+            dptr, ks = _sweep(dptr, nd, k_next, dsk, dse, wet, ph, filled)
             if ks > -np.inf:             # what its closure will read first
                 for j in range(2):
                     q = dse[dptr, 2 + j]
@@ -1217,4 +1260,4 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         lev_k[nlev] = kap
         nlev += 1
         level += 1
-    return nlev, hpos[hpos.size - 1] - n_restash, n_expanded
+    return nlev, hpos[hpos.size - 1], n_expanded
