@@ -154,10 +154,10 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
 * Cost (benchmarks/cooperative.py, 4000 spheres): the geometry 7-8 network builds (once
   per network and angle; a merged network reuses its unit network's); the engine
-  0.6-1.0 times today's main imbibition (every mechanism set, unit and merged), 1.15-1.9
-  times its primary imbibition with (c), 1.6-1.95 times (1.9-2.3 for a run that grows
-  its start's support tree) in primary imbibition with ring merger, and 1.8-2.3 times
-  (2.0-2.5) there on merged pores (about 0.6-0.7 us per level, nearly all of it waiting
+  0.6-0.9 times today's main imbibition (every mechanism set, unit and merged), 1.15-1.8
+  times its primary imbibition with (c), 1.6-1.8 times (1.8-2.0 for a run that grows
+  its start's support tree) in primary imbibition with ring merger, and 1.85-2.15 times
+  (2.05-2.4) there on merged pores (about 0.6-0.7 us per level, nearly all of it waiting
   on loads from tables larger than the cache, where today's reverse-time union-find
   spends about 0.3 us per unit); the aim was 2x.
 
