@@ -225,8 +225,9 @@ def _offer(hq, hpos, n, k, v, m):
     could only fire at the next level), so the heap applies exactly what a heap of every
     candidate would; (k, v) order every item, so the pops do not depend on the heap's
     shape. An item not in the heap offered above the level (k below its key) goes to the
-    stash, where the loop would put it when it popped it (`_stash`: the next level offers
-    it again), under the same rules. Returns the new size."""
+    stash, where the loop would put it when it popped it (`_stash`; the next level takes
+    the stash's best entry as its first event and puts the rest in the heap), and an item
+    in the stash follows the same rules there. Returns the new size."""
     hpos[hpos.size - 1] += 1
     it = _item(v, m)
     i = hpos[it]

@@ -230,10 +230,13 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
         return cached[1]
     m, nt = network.n_pores, network.n_throats
     big = np.iinfo(IDX).max
-    if max(3 * m + nt, 6 * nt, 6 * geometry.unit_pore.size) >= big:
-        raise NetworkError(f"network: {m} pores and {nt} throats; the cooperative engine's "
-                         f"32-bit indices allow 3 x pores + throats, 6 x throats and 6 x units "
-                         f"below {big}")
+    nu = geometry.unit_pore.size
+    # (the heap's stash rows, marked in the 32-bit item slots, reach pores + 12 x throats +
+    # 6 x units)
+    if max(3 * m + nt, m + 12 * nt + 6 * nu + 5) >= big:
+        raise NetworkError(f"network: {m} pores, {nt} throats and {nu} units; the cooperative "
+                         f"engine's 32-bit indices allow 3 x pores + throats and pores + 12 x "
+                         f"throats + 6 x units below {big}")
     tp = np.ascontiguousarray(network.throat_pores, np.int64)
     out = {"tp": np.ascontiguousarray(tp, IDX), "t_open": throat_open(network)}
     out["uthroat"] = np.ascontiguousarray(geometry.unit_throat, IDX)
