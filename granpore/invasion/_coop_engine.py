@@ -278,6 +278,14 @@ def _heap_pop(hq, hpos, n, m):
 
 
 @njit(cache=True, inline="always")
+def _throat_row(t, tp, t_row):
+    """What a closing throat t reads: its pores, its two half-edges and its face's three
+    edges (`t_row`)."""
+    return (tp[t, 0], tp[t, 1], t_row[t, 0], t_row[t, 1], t_row[t, 2], t_row[t, 3],
+            t_row[t, 4])
+
+
+@njit(cache=True, inline="always")
 def _top_key(hq):
     return hq[0, 0]
 
@@ -906,7 +914,7 @@ def cooperative_run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, p
     done_b = np.zeros(kb.shape if use_b else (1, 6), np.bool_)
     done_d = np.zeros((nt, 3), np.bool_)
     # fixed capacities (no buffer grows in the loop): the heap holds each pore and throat
-    # once; the stash holds entries popped in one level, at most one per candidate offered
+    # once; the stash holds a level's entries above it, at most one per candidate offered
     # (each is offered once); a level's trap seeds are at most two per throat side; every
     # level fills a pore or a throat
     cap = 2 * nt + 1
@@ -1051,6 +1059,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
     n_expanded = 0
     last = hq.shape[0] - 1
     s0 = m + nt                      # the stash's first row
+    jb = -1                          # the stash's best row (found at the level's end)
     while True:
         # the last level's stash is above every heap entry: its best valid entry opens the
         # level and is its first event (the invalid ones before it dropped, as the heap
@@ -1059,10 +1068,8 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         kh = -np.inf
         s1 = np.int64(hq[last, 1])
         if s1 > s0:
-            while True:
-                j = _stash_min(hq, s0, s1)
-                if j < 0:
-                    break
+            j = jb
+            while j >= 0:
                 x = np.int64(hq[j, 1])
                 kx = hq[j, 0]
                 hpos[_item(x, m)] = -1
@@ -1071,6 +1078,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                     first = x
                     kh = -kx
                     break
+                j = _stash_min(hq, s0, s1)
             for j in range(s0, s1):
                 kx = hq[j, 0]
                 if kx == kx:
@@ -1087,7 +1095,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
         if not (kap > 0):
             break
         r_lo = _level_rank(dptr, dsk, kap)
-        hq[hq.shape[0] - 1, 0] = -kap      # the level's key (`_offer`)
+        hq[last, 0] = -kap                 # the level's key (`_offer`)
         # ---- one level at kappa = kap: every event at exactly kap, also those that
         # become available during the level; those above kap wait for the next level
         ncp = 0
@@ -1098,9 +1106,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                 first = -1
                 if x >= 3 * m:
                     t = x - 3 * m
-                    q0, q1 = tp[t, 0], tp[t, 1]
-                    h0, h1 = t_row[t, 0], t_row[t, 1]
-                    e0, e1, g3 = t_row[t, 2], t_row[t, 3], t_row[t, 4]
+                    q0, q1, h0, h1, e0, e1, g3 = _throat_row(t, tp, t_row)
             elif nh > 0 and -_top_key(hq) >= kap:
                 pend_k = _top_key(hq)
                 x = _top_value(hq)
@@ -1113,9 +1119,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                         continue
                 else:                                  # (a late ring-merger corner)
                     t = x - 3 * m
-                    q0, q1 = tp[t, 0], tp[t, 1]
-                    h0, h1 = t_row[t, 0], t_row[t, 1]
-                    e0, e1, g3 = t_row[t, 2], t_row[t, 3], t_row[t, 4]
+                    q0, q1, h0, h1, e0, e1, g3 = _throat_row(t, tp, t_row)
             elif dptr < nd and dsk[dptr] == kap:       # a ring-merger corner at the level
                 e0, e1, q0, q1 = dse[dptr, 0], dse[dptr, 1], dse[dptr, 2], dse[dptr, 3]
                 h0, h1, g3, t = dse[dptr, 4], dse[dptr, 5], dse[dptr, 6], dse[dptr, 7]
@@ -1196,7 +1200,7 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
                     nh = _on_edge_wet_d(g, ed_ptr, ed, dsk, filled, ph, fill_level,
                                         level, wet, done_d, dptr, r_lo, m, hq, hpos,
                                         nh)
-        hq[hq.shape[0] - 1, 0] = np.nan
+        hq[last, 0] = np.nan
         if nh > 0 and _top_value(hq) < 3 * m:    # the next event's pore, most likely: its lines
             q = _pore_of(_top_value(hq), m)
             k0 = pt_ptr[q]
@@ -1205,13 +1209,13 @@ def _run(tp, t_open, pt_b, pt_ptr, pt_t, pt_y, pt_s, t_row, pe_ptr, pe, uthroat,
             prefetch(side_st, k0)
             prefetch(pe, pe_ptr[q])
             prefetch(lvl, q)
-        j = _stash_min(hq, s0, np.int64(hq[last, 1]))     # (the next level's, if any)
+        jb = _stash_min(hq, s0, np.int64(hq[last, 1]))    # (the next level's, if any)
         if nd:
             # the sweep of the next level's start, down to the heap top as it is (the next
             # level's heap threshold is at most that): the trapping below changes no
             # corner's availability, and a corner found now has its throat's row fetched
             # while the trapping runs
-            k_next = -hq[j, 0] if j >= 0 else (-_top_key(hq) if nh > 0 else -np.inf)
+            k_next = -hq[jb, 0] if jb >= 0 else (-_top_key(hq) if nh > 0 else -np.inf)
             dptr, ks = _sweep(dptr, nd, k_next, dsk, dse, wet, ph, filled)
             if ks > -np.inf:             # what its closure will read first
                 for j in range(2):
