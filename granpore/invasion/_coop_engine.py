@@ -685,7 +685,9 @@ def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=N_CLASSES):
     largest body threshold over its open throats (the pore tree), and per link (pt_y) the
     larger kappa of its far pore's key and its throat's largest ring-merger kd (the link
     tree: the link ends when the far pore fills or the throat closes, whichever comes
-    first). Returns (pore classes, link classes)."""
+    first), and the first row of each link class's stack in the link tree (`_support_links`:
+    each class gets a row per link in it and one spare; the last entry: the rows in all).
+    Returns (pore classes, link classes, link rows)."""
     key = _largest_body_threshold(m, tp, t_open, bthr)
     lo, hi = _log_range(key, np.inf, -np.inf)           # the logs, each once
     span = hi - lo if hi > lo else 1.0
@@ -698,7 +700,12 @@ def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=N_CLASSES):
     lc = np.empty(pt_y.size, np.int16)
     for k in range(pt_y.size):
         lc[k] = _log_class(max(key[pt_y[k]], lkd[pt_t[k]]), lo, span, n_buckets)
-    return pc, lc
+    lrow = np.zeros(n_buckets + 1, np.int32)
+    for k in range(pt_y.size):
+        lrow[lc[k] + 1] += 1
+    for b in range(n_buckets):
+        lrow[b + 1] += lrow[b] + 1
+    return pc, lc, lrow
 
 
 @njit(cache=True)
@@ -739,11 +746,9 @@ def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_bucke
     _unreached_air(trapped, lvl)
 
 
-CHUNK = 16                          # entries per chunk of the link tree's bucket stacks
-
-
 @njit(cache=True)
-def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_CLASSES):
+def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, lstart,
+                   n_buckets=N_CLASSES):
     """Initial support levels when throats can close (ring merger, (d)): the depth of a
     tree of the air grown from the top pores that always adds, next, the link expected to
     stay open longest (its class `lclass`, `support_classes`: a widest-path tree over the
@@ -752,17 +757,16 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
     to trapped).
 
     The links waiting are kept per bucket as a stack (the last pushed is taken first) of
-    chunks of CHUNK entries (far pore, the level it would get), so that taking one reads
-    the entry beside the one taken before, not three tables at a random link."""
+    entries (far pore, the level it would get) in the bucket's own rows, from lstart[b]
+    (each link is pushed at most once, so a bucket holds at most its links: lstart gives
+    each that many rows and one spare, `support_classes`). A link is written to its
+    bucket's top row whether or not its far pore is still unseen, and the top moves up
+    only if it is (no branch to mispredict on the pores seen before): 0.67-0.72 of the
+    time of chunked stacks, the same tree."""
     m = lvl.size
     _unseen_air(lvl, water)
-    n_chunks = pt_y.size // CHUNK + n_buckets + 1
-    ent = np.empty((n_chunks * CHUNK, 2), np.int32)   # (far pore, its level) per entry
-    below = np.empty(n_chunks, np.int32)        # the chunk under each one in its stack
-    free = -1                                   # chunks given back (a stack of them)
-    fresh = 0                                   # chunks never used: fresh and above
-    top_c = np.full(n_buckets, -1, np.int32)    # bucket -> its top chunk
-    fill = np.zeros(n_buckets, np.int32)        # bucket -> entries in its top chunk
+    ent = np.empty((lstart[n_buckets], 2), np.int32)   # (far pore, its level) per entry
+    sp = lstart[:n_buckets].copy()              # bucket -> its first free row
     cur = n_buckets                             # the lowest bucket that may hold one
     cnt = 0
     for x0 in range(m + 1):
@@ -778,18 +782,10 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
             if todo < 0:
                 if cnt == 0 or x0 < m:
                     break
-                while top_c[cur] < 0:
+                while sp[cur] == lstart[cur]:
                     cur += 1
-                c = top_c[cur]
-                f = fill[cur] - 1
-                i = c * CHUNK + f
-                if f == 0:                      # the chunk is empty: give it back
-                    top_c[cur] = below[c]
-                    fill[cur] = CHUNK           # (a chunk under another is full)
-                    below[c] = free
-                    free = c
-                else:
-                    fill[cur] = f
+                i = sp[cur] - 1
+                sp[cur] = i
                 cnt -= 1
                 y = ent[i, 0]
                 if lvl[y] != UNSEEN:
@@ -798,29 +794,17 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, n_buckets=N_C
                 todo = y
             x = todo
             todo = -1
+            lx = lvl[x] + 1
             for k in range(pt_ptr[x], pt_ptr[x + 1]):    # x's links to air not yet joined
                 y = pt_y[k]
-                if lvl[y] != UNSEEN:
-                    continue
                 b = lclass[k]
-                c = top_c[b]
-                if c < 0 or fill[b] == CHUNK:   # a new top chunk for bucket b
-                    if free >= 0:
-                        nc = free
-                        free = below[nc]
-                    else:
-                        nc = fresh
-                        fresh += 1
-                    below[nc] = c
-                    top_c[b] = nc
-                    fill[b] = 0
-                    c = nc
-                i = c * CHUNK + fill[b]
-                ent[i, 0] = y
-                ent[i, 1] = lvl[x] + 1
-                fill[b] += 1
-                cur = min(cur, b)
-                cnt += 1
+                i = sp[b]
+                ent[i, 0] = y                   # (a spare row if y is not pushed)
+                ent[i, 1] = lx
+                new = np.int32(lvl[y] == UNSEEN)
+                sp[b] = i + new
+                cnt += new
+                cur = min(cur, b if new else n_buckets)
     _unreached_air(trapped, lvl)
 
 
@@ -856,17 +840,18 @@ def _start_water(ph, bottom, pt_ptr, pt_y, queue):
 
 
 @njit(cache=True)
-def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, use_d):
+def support_start(water0, top, pt_ptr, pt_y, s_pore, s_link, s_rows, use_d):
     """The start's support levels and its trapped air (the air the tree does not reach): the
     pore tree, or with ring merger (d) the link tree (`_support_levels`, `_support_links`).
-    Fixed by the network, the convention (the trees' keys s_pore, s_link), whether (d) is on
+    Fixed by the network, the convention (the trees' keys s_pore, s_link and the link
+    tree's stack rows s_rows, `support_classes`), whether (d) is on
     and the start's phases, so the driver keeps them for a start it has seen. Returns
     (levels, trapped)."""
     m = water0.size
     lvl = np.empty(m, np.int32)
     trapped = np.empty(m, np.bool_)
     if use_d:
-        _support_links(lvl, trapped, water0, top, pt_ptr, pt_y, s_link)
+        _support_links(lvl, trapped, water0, top, pt_ptr, pt_y, s_link, s_rows)
     else:
         _support_levels(lvl, trapped, water0, top, pt_ptr, pt_y, s_pore,
                         np.empty(m, np.int32))

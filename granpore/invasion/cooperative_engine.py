@@ -81,12 +81,12 @@ def cooperative_imbibition(network: PoreNetwork, geometry: CooperativeGeometry, 
     geometry.check(network, conv.advancing_angle_deg, mech)
     tab = _engine_tables(geometry, network)
     tp, t_open = tab["tp"], tab["t_open"]
-    pt_b, s_pore, s_link = _convention_tables(network, conv, tab)
+    pt_b, s_pore, s_link, s_rows = _convention_tables(network, conv, tab)
     intl = network.pore_internal
     topo = topology(network)                 # (cached; checks the reservoirs and volumes)
     water0 = np.ascontiguousarray(water0, bool)
     lvl0, trapped0, s0_vol = _start_support(network, conv, tab, water0, "d" in mech, s_pore,
-                                            s_link)
+                                            s_link, s_rows)
     out = _call(cooperative_run, tp, t_open, pt_b, tab["pt_ptr"], tab["pt_t"],
                 tab["pt_y"], tab["pt_s"], tab["t_row"], tab["pe_ptr"], tab["pe"],
                 tab["uthroat"], tab["tu2"], tab["tf2"], tab["ec_ptr"], tab["ec"],
@@ -146,7 +146,8 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
     """The kernel's tables of one network and convention, computed once per convention and
     kept with the engine tables: per half-edge (`pt_y`) the body threshold kappa [1/m] of
     filling its pore through its throat, and the fixed keys of the support trees
-    (`_coop_engine.support_classes`: per pore and per link)."""
+    (`_coop_engine.support_classes`: per pore and per link, and the link tree's stack rows
+    per class)."""
     from ._coop_engine import support_classes
 
     def make():
@@ -155,25 +156,27 @@ def _convention_tables(network: PoreNetwork, conv: Convention, tab: dict):
         bthr = np.full((network.n_throats, 2), -np.inf)
         for s in (0, 1):
             bthr[ot, s] = directed_thresholds(network, conv, "imbibition", tp[ot, s], ot)
-        s_pore, s_link = support_classes(network.n_pores, tab["tp"], t_open, bthr,
-                                         tab["t_kd"], tab["pt_t"], tab["pt_y"])
-        return bthr[tab["pt_t"], tab["pt_s"]], s_pore, s_link
+        s_pore, s_link, s_rows = support_classes(network.n_pores, tab["tp"], t_open, bthr,
+                                                 tab["t_kd"], tab["pt_t"], tab["pt_y"])
+        return bthr[tab["pt_t"], tab["pt_s"]], s_pore, s_link, s_rows
 
     return _kept(tab, "by_convention", conv, make)
 
 
 def _start_support(network: PoreNetwork, conv: Convention, tab: dict, water0: np.ndarray,
-                   use_d: bool, s_pore: np.ndarray, s_link: np.ndarray):
+                   use_d: bool, s_pore: np.ndarray, s_link: np.ndarray,
+                   s_rows: np.ndarray):
     """The start's support levels and trapped air (`_coop_engine.support_start`; the trees'
-    keys s_pore, s_link of the convention) and its internal water volume [m^3], kept with
-    the engine tables for the last _N_STARTS starts (a start: the convention, whether ring
-    merger is on, the start's phases): a primary imbibition always starts from the same
-    phases, and a main one from those its drainage left."""
+    keys s_pore, s_link and the link tree's stack rows s_rows, of the convention) and its
+    internal water volume [m^3], kept with the engine tables for the last _N_STARTS starts
+    (a start: the convention, whether ring merger is on, the start's phases): a primary
+    imbibition always starts from the same phases, and a main one from those its drainage
+    left."""
     from ._coop_engine import support_start
 
     def make():
         lvl, trapped = support_start(water0, network.pore_top, tab["pt_ptr"], tab["pt_y"],
-                                     s_pore, s_link, use_d)
+                                     s_pore, s_link, s_rows, use_d)
         return lvl, trapped, float(network.pore_volume[network.pore_internal & water0].sum())
 
     return _kept(tab, "starts", (conv, use_d, water0.tobytes()), make, limit=_N_STARTS)
