@@ -31,19 +31,23 @@ throat's snap-off needs both its pores air at the level's start: the naive oracl
 Trapping. Every air pore linked to the top reservoir keeps a support level: a top pore is
 supported; any other is supported by an air neighbour (open link, no filled throat between)
 of lower level that is itself supported, so following supports downhill reaches the top.
-The levels start as the depths of a widest-path tree of the air from the top pores, grown
-always from the pore expected to stay air longest (smallest body threshold, in 1024 log-
-spaced classes): the pores expected to fill early hang at its leaves, and filling them
-takes nobody's support. With ring merger (d), whose snap-offs cut links inside the air, the
-tree is grown over the links instead, always adding the link expected to stay open longest
-(until its far pore fills or its throat closes, whichever comes first), so that snap-offs
-too tend to cut leaves (trapping steps at 40,000 spheres, main imbibition: 2.5 M -> 0.49
-M). The trees' keys (log classes per pore and per link) are fixed per network and
-convention (`support_classes`, computed once with the body thresholds). After each level,
-the air neighbours of what changed are checked, only those of higher level than the pore
-that filled (or, for a closed throat, its higher-level side): a pore is supported only from
-below, so no other can have lost its support there (trapping steps in primary imbibition
-with (c) at 4000 spheres: 66k -> 40k). Water and trapped air carry level NO_LEVEL, so the
+The levels start as the order in which the air joins a widest-path tree grown from the top
+pores (level 0), always from the pore expected to stay air longest (smallest body
+threshold, in 1024 log-spaced classes): the pores expected to fill early join last, and
+filling them takes nobody's support. With ring merger (d), whose snap-offs cut links
+inside the air, the tree is grown over the links instead, always adding the link expected
+to stay open longest (until its far pore fills or its throat closes, whichever comes
+first), so that snap-offs too tend to cut the links it added last (trapping steps at
+40,000 spheres, main imbibition: 2.5 M -> 0.49 M). A level is a place in the joining
+order, not a depth in the tree, so every neighbour that joined before a pore supports it,
+not only its parent (trapping steps at 4000 spheres, merged primary imbibition: 5.1k ->
+3.2k with (c), 7.2k -> 4.6k with (d)). The trees' keys (log classes per pore and per
+link) are fixed per network and convention (`support_classes`, computed once with the body
+thresholds). After each level, the air neighbours of what changed are checked, only those
+of higher level than the pore that filled (or, for a closed throat, its higher-level side):
+a pore is supported only from below, so no other can have lost its support there (trapping
+steps in primary imbibition with (c) at 4000 spheres, with depths for levels: 66k -> 40k).
+Water and trapped air carry level NO_LEVEL, so the
 support test reads one table. A pore that has lost its support passes the check on to its
 neighbours of higher level (a worklist), and the pores left unsupported are resolved
 exactly: each of their pieces is searched breadth first through unsupported pores only,
@@ -110,6 +114,7 @@ EFACES = np.array([[f for f in range(4) if f not in e] for e in EDGES], dtype=np
 BODY, KIND_B, KIND_C = 0, 1, 2      # heap items: kind * M + pore; 3 M + throat
 NO_LEVEL = np.iinfo(np.int32).max   # the support level of water and trapped air
 UNSEEN = NO_LEVEL - 1               # air the support tree has not reached (yet)
+PENDING = NO_LEVEL - 2              # air the pore tree has reached but not joined (yet)
 N_CLASSES = 1024                    # log-spaced key classes of the support trees
 # the bits of a pore's phase byte (one read tells what three or four bool tables would)
 WATER, TRAPPED, TOP, CONNW = 1, 2, 4, 8   # water, trapped air, a top pore, connected water
@@ -710,17 +715,21 @@ def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=N_CLASSES):
 
 @njit(cache=True)
 def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_buckets=N_CLASSES):
-    """Initial support levels: the depth of a tree of the air grown from the top pores that
-    always extends, next, from the discovered pore expected to stay air longest (smallest
-    body threshold over its faces: its class `bucket`, `support_classes`; a widest-path
-    tree), so that the pores expected to fill early hang at its leaves and filling them
-    takes no other pore's support; the air it does not reach is the start's trapped air
-    (written to trapped). nxt: per-pore scratch."""
+    """Initial support levels: the order in which the air joins a tree grown from the top
+    pores (level 0) that always extends, next, from the discovered pore expected to stay
+    air longest (smallest body threshold over its faces: its class `bucket`,
+    `support_classes`; a widest-path tree), so that the pores expected to fill early join
+    last and filling them takes no other pore's support. A pore's level is its place in
+    that order (from 1), not its depth: every neighbour that joined before it supports it,
+    not only the one it joined from, so fewer pores lose their support when one fills.
+    The air the tree does not reach is the start's trapped air (written to trapped). nxt:
+    per-pore scratch."""
     m = lvl.size
     _unseen_air(lvl, water)
     head = np.full(n_buckets, -1, np.int32)
     cur = n_buckets
     cnt = 0
+    order = 1
     for x in range(m):
         if top[x] and not water[x]:
             lvl[x] = 0
@@ -734,11 +743,14 @@ def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_bucke
         x = head[cur]
         head[cur] = nxt[x]
         cnt -= 1
+        if lvl[x] == PENDING:                   # joins now (a top pore: level 0)
+            lvl[x] = order
+            order += 1
         for k in range(pt_ptr[x], pt_ptr[x + 1]):
             y = pt_y[k]
             if lvl[y] != UNSEEN:
                 continue
-            lvl[y] = lvl[x] + 1
+            lvl[y] = PENDING
             b = bucket[y]
             _bucket_push(head, nxt, y, b)
             cur = min(cur, b)
@@ -749,26 +761,29 @@ def _support_levels(lvl, trapped, water, top, pt_ptr, pt_y, bucket, nxt, n_bucke
 @njit(cache=True)
 def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, lstart,
                    n_buckets=N_CLASSES):
-    """Initial support levels when throats can close (ring merger, (d)): the depth of a
-    tree of the air grown from the top pores that always adds, next, the link expected to
-    stay open longest (its class `lclass`, `support_classes`: a widest-path tree over the
-    links). So the snap-offs, like the fillings, tend to cut leaves of the tree, and take
-    no other pore's support. The air it does not reach is the start's trapped air (written
-    to trapped).
+    """Initial support levels when throats can close (ring merger, (d)): the order in which
+    the air joins a tree grown from the top pores (level 0) that always adds, next, the
+    link expected to stay open longest (its class `lclass`, `support_classes`: a
+    widest-path tree over the links). So the snap-offs, like the fillings, tend to cut what
+    joined last, and take no other pore's support. A pore's level is its place in
+    that order (from 1), not its depth, so every neighbour that joined before it supports
+    it (trapping steps in merged primary imbibition at 4000 spheres: 7.2k -> 4.6k). The air
+    it does not reach is the start's trapped air (written to trapped).
 
     The links waiting are kept per bucket as a stack (the last pushed is taken first) of
-    entries (far pore, the level it would get) in the bucket's own rows, from lstart[b]
+    their far pores in the bucket's own rows, from lstart[b]
     (each link is pushed at most once, so a bucket holds at most its links: lstart gives
     each that many rows and one spare, `support_classes`). A link is written to its
     bucket's top row whether or not its far pore is still unseen, and the top moves up
     only if it is (no branch to mispredict on the pores seen before): 0.67-0.72 of the
-    time of chunked stacks, the same tree."""
+    time of chunked stacks of (far pore, level) entries, with the same tree."""
     m = lvl.size
     _unseen_air(lvl, water)
-    ent = np.empty((lstart[n_buckets], 2), np.int32)   # (far pore, its level) per entry
+    ent = np.empty(lstart[n_buckets], np.int32)  # the far pore per entry
     sp = lstart[:n_buckets].copy()              # bucket -> its first free row
     cur = n_buckets                             # the lowest bucket that may hold one
     cnt = 0
+    order = 1
     for x0 in range(m + 1):
         # x0 < m: a top air pore joins at level 0; x0 == m: grow the tree from the links
         if x0 < m:
@@ -787,20 +802,19 @@ def _support_links(lvl, trapped, water, top, pt_ptr, pt_y, lclass, lstart,
                 i = sp[cur] - 1
                 sp[cur] = i
                 cnt -= 1
-                y = ent[i, 0]
+                y = ent[i]
                 if lvl[y] != UNSEEN:
                     continue
-                lvl[y] = ent[i, 1]
+                lvl[y] = order
+                order += 1
                 todo = y
             x = todo
             todo = -1
-            lx = lvl[x] + 1
             for k in range(pt_ptr[x], pt_ptr[x + 1]):    # x's links to air not yet joined
                 y = pt_y[k]
                 b = lclass[k]
                 i = sp[b]
-                ent[i, 0] = y                   # (a spare row if y is not pushed)
-                ent[i, 1] = lx
+                ent[i] = y                      # (a spare row if y is not pushed)
                 new = np.int32(lvl[y] == UNSEEN)
                 sp[b] = i + new
                 cnt += new

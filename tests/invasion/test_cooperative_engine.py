@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from granpore.invasion import cooperative_geometry, drainage, imbibition, run_processes
-from granpore.invasion.conventions import get_convention
+from granpore.invasion.conventions import get_convention, throat_open
 from granpore.invasion.cooperative import parse_mechanisms
 from granpore.invasion.cooperative_engine import cooperative_imbibition, residual_rings
 from granpore.invasion.cooperative_reference import naive_cooperative_imbibition
@@ -135,6 +135,49 @@ def test_engine_tables_follow_the_network_and_stay_out_of_pickles(small):
     np.testing.assert_array_equal(b.phase_water, fresh.phase_water)
     # and back on the first network: its own curve again
     np.testing.assert_array_equal(imbibition(net, cooperative="all", geometry=g).pc, a.pc)
+
+
+@pytest.mark.parametrize("use_d", [False, True])
+@pytest.mark.parametrize("start", ["primary", "main"])
+def test_start_support_levels_lead_down_to_the_top(use_d, start):
+    # the start's support levels (pore tree, or the link tree with ring merger): every top
+    # air pore at level 0, every other air pore linked to the top has an air neighbour of
+    # lower level (so following supports downhill reaches the top), and the air trapped at
+    # the start is exactly the air with no path to a top pore through air (breadth first
+    # search here, on the network's throats)
+    from granpore.invasion._coop_engine import NO_LEVEL, support_start
+    from granpore.invasion.cooperative_engine import _convention_tables, _engine_tables
+
+    pk, net = _case(6, 150)
+    g = cooperative_geometry(net, pk)
+    conv = get_convention("paper")
+    water0 = np.zeros(net.n_pores, bool) if start == "primary" else \
+        np.asarray(drainage(net).phase_water, bool).copy()
+    tab = _engine_tables(g, net)
+    _, s_pore, s_link, s_rows = _convention_tables(net, conv, tab)
+    lvl, trapped = support_start(water0, net.pore_top, tab["pt_ptr"], tab["pt_y"], s_pore,
+                                 s_link, s_rows, use_d)
+    air = ~water0
+    tp = net.throat_pores[throat_open(net)]
+    nb = [[] for _ in range(net.n_pores)]
+    for a, b in tp:
+        if a != b:
+            nb[a].append(b)
+            nb[b].append(a)
+    linked = air & net.pore_top
+    todo = list(np.flatnonzero(linked))
+    while todo:
+        x = todo.pop()
+        for y in nb[x]:
+            if air[y] and not linked[y]:
+                linked[y] = True
+                todo.append(y)
+    assert linked.sum() > 10
+    np.testing.assert_array_equal(trapped, air & ~linked)
+    assert np.all(lvl[~linked] == NO_LEVEL)
+    assert np.all(lvl[linked & net.pore_top] == 0)
+    for x in np.flatnonzero(linked & ~net.pore_top):
+        assert lvl[x] > 0 and any(air[y] and lvl[y] < lvl[x] for y in nb[x]), x
 
 
 def test_kept_start_trees_are_per_start_convention_and_mechanisms():
