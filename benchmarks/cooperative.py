@@ -19,13 +19,18 @@ hits them alike, and every engine run follows today's (a run that follows anothe
 same tables would find them in the cache). The engine keeps the start's support tree per
 start (a primary imbibition always starts from the same phases), so the rounds after the
 first reuse it; the column "1st" gives the ratio of a run that has to grow it (timed in
-the same rounds, the kept trees dropped before each).
+the same rounds, the kept trees dropped before each). The engine also builds its tables
+(adjacency, per-half-edge thresholds, ring-merger records and sweep rows, the trees' keys)
+once per network on the first run with a geometry, and keeps them with it: the line
+"first run on a geometry" gives that run's time (a fresh copy of the geometry, best of 3,
+ring merger on), a one-off beside the geometry's own cost.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import pickle
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -75,6 +80,17 @@ def main() -> None:
           f"{'x today':>8s} {'S_max':>7s} {'snap-off':>8s} {'by (c)':>6s} {'levels':>7s} "
           f"{'trap steps':>10s} {'1st':>6s}")
     for label, nw, g in (("unit", net, geo), ("merged", merged, geo_m)):
+        first = []
+        for _ in range(3):                   # a fresh copy carries no engine tables
+            g_new = pickle.loads(pickle.dumps(g))
+            t0 = time.perf_counter()
+            imbibition(nw, cooperative="all", geometry=g_new)
+            first.append(time.perf_counter() - t0)
+        t_today = best(lambda nw=nw: imbibition(nw), a.repeat)[1]
+        print(f"{label}: first run on a geometry (engine tables built) {min(first):.4f} s "
+              f"= {min(first) / t_today:.0f} x today's primary imbibition "
+              f"({t_today:.4f} s), {min(first) / (t_geo if label == 'unit' else t_geo_m):.2f} "
+              f"x the geometry")
         dr = drainage(nw)
         for proc, init in (("primary", None), ("main", dr)):
             runs = {"today": lambda nw=nw, init=init: imbibition(nw, initial=init)}

@@ -684,6 +684,25 @@ def _unreached_air(trapped, lvl):
 
 
 @njit(cache=True)
+def stable_order(keys, n):
+    """The stable order of keys (integers in [0, n)) by a counting sort, and the CSR pointer
+    of the groups (n + 1, int32): what np.argsort(keys, kind="stable") gives, in O(len + n)
+    (the engine's tables group a few hundred thousand half-edges, corners and edges)."""
+    ptr = np.zeros(n + 1, np.int32)
+    for i in range(keys.size):
+        ptr[keys[i] + 1] += 1
+    for b in range(n):
+        ptr[b + 1] += ptr[b]
+    nxt = ptr[:n].copy()
+    order = np.empty(keys.size, np.int64)
+    for i in range(keys.size):
+        k = keys[i]
+        order[nxt[k]] = i
+        nxt[k] += 1
+    return ptr, order
+
+
+@njit(cache=True)
 def support_classes(m, tp, t_open, bthr, t_kd, pt_t, pt_y, n_buckets=N_CLASSES):
     """The fixed keys of the two support trees, per network and convention (int16 classes,
     log-spaced, n_buckets of them; -inf, i.e. no finite threshold: the first): per pore its

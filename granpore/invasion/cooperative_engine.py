@@ -21,10 +21,11 @@ IDX = np.int32          # the kernel's index type: half the memory traffic of in
 
 
 def _csr(keys: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """CSR (indptr (n+1,), values grouped by key, stable) of pairs key -> value."""
-    order = np.argsort(keys, kind="stable")
-    indptr = np.zeros(n + 1, IDX)
-    np.cumsum(np.bincount(keys, minlength=n), out=indptr[1:])
+    """CSR (indptr (n+1,), values grouped by key, stable) of pairs key -> value (keys
+    integers in [0, n))."""
+    from ._coop_engine import stable_order
+
+    indptr, order = stable_order(np.ascontiguousarray(keys, np.int64), n)
     return indptr, np.ascontiguousarray(values[order], IDX)
 
 
@@ -226,7 +227,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     kd with their two face edges and pores; per throat one row of its two half-edges and
     its face's three edges. Kept for the network they were built for (the
     same object; another one rebuilds them)."""
-    from ._coop_engine import EIDX, FACES
+    from ._coop_engine import EIDX, FACES, stable_order
 
     cached = getattr(geometry, "_engine_tables", None)
     if cached is not None and cached[0]() is network:
@@ -264,8 +265,9 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     out["t_row"] = t_row
     # pore -> the edges of its units, each once
     ne = geometry.edge_kappa_max.size
-    pe = np.unique(np.repeat(geometry.unit_pore.astype(np.int64), 6) * ne
-                   + geometry.edge_id.ravel())
+    pe = np.sort(np.repeat(geometry.unit_pore.astype(np.int64), 6) * ne
+                 + geometry.edge_id.ravel())
+    pe = pe[np.r_[True, pe[1:] != pe[:-1]]]             # (np.unique, without its hashing)
     out["pe_ptr"], out["pe"] = _csr(pe // ne, pe % ne, m)
     tu2, tf2 = _throat_sides(geometry, tp)
     out["tu2"], out["tf2"] = tu2.astype(IDX), tf2.astype(IDX)
@@ -327,7 +329,7 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     kpos = np.cumsum([0] + [c.size for c in codes[::2]])
     rank = np.concatenate([np.tile(rank[kpos[k]:kpos[k + 1]], 2) for k in range(3)])
     key = np.concatenate(keys).astype(np.int64)
-    by_rank = np.argsort(rank, kind="stable")      # (_csr's stable sort keeps it per edge)
+    by_rank = stable_order(rank, order.size)[1]    # (_csr's stable sort keeps it per edge)
     ptr, order = _csr(key[by_rank], by_rank, ne)
     # records (rank, t * 3 + corner, other edge, the throat's two pores) in one row: the
     # kernel reads them together, and the pores first (the kd: dsk[rank])

@@ -409,3 +409,15 @@ def test_indexed_heap_pops_what_a_heap_of_every_candidate_would():
     n = _offer(hq, hpos, n, -2.0, 3, 2)      # pore 1 at the level: replaces it
     assert n == 2 and sorted(hq[:2, 0]) == [-2.0, -2.0] and hpos[1] in (0, 1)
     assert np.isnan(hq[2, 0])                # (its stash row is dead)
+
+
+@pytest.mark.parametrize("n, size", [(1, 0), (1, 7), (5, 100), (1000, 300), (64, 10_000)])
+def test_stable_order_is_numpys_stable_argsort(n, size):
+    # the engine's tables group half-edges, corners and edges with a counting sort: its
+    # order and group pointer must be numpy's stable argsort and cumulative bincount
+    from granpore.invasion._coop_engine import stable_order
+
+    keys = np.random.default_rng(n + size).integers(0, n, size)
+    ptr, order = stable_order(keys.astype(np.int64), n)
+    np.testing.assert_array_equal(order, np.argsort(keys, kind="stable"))
+    np.testing.assert_array_equal(ptr, np.r_[0, np.cumsum(np.bincount(keys, minlength=n))])
