@@ -152,14 +152,15 @@ Snap-off can therefore only add trapping; (a)-(c) remove it by filling units ear
   theta = 0 and 30 degrees: the same points, phases and trapped masks.
 * Every switch off dispatches to today's engine, so the curves are today's bit for bit;
   the kernel with every mechanism off also gives today's Pc points and phases bit for bit.
-* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry 7-8 network builds (once
-  per network and angle; a merged network reuses its unit network's); the engine
-  0.6-0.9 times today's main imbibition (every mechanism set, unit and merged), 1.15-1.8
-  times its primary imbibition with (c), 1.6-1.8 times (1.8-2.0 for a run that grows
-  its start's support tree) in primary imbibition with ring merger, and 1.85-2.15 times
-  (2.05-2.4) there on merged pores (about 0.6-0.7 us per level, nearly all of it waiting
-  on loads from tables larger than the cache, where today's reverse-time union-find
-  spends about 0.3 us per unit); the aim was 2x.
+* Cost (benchmarks/cooperative.py, 4000 spheres): the geometry 6-8 network builds (once
+  per network and angle; a merged network reuses its unit network's), the engine's tables
+  a few tens of ms on its first run with a geometry; then the engine 0.55-0.9 times
+  today's main imbibition (every mechanism set, unit and merged), 1.0-1.6 times its
+  primary imbibition with (c), 1.4-1.8 times in primary imbibition with ring merger
+  (1.7-2.0 for a run that grows its start's support tree) and 1.6-1.9 times there on
+  merged pores (1.75-2.0), about 0.5 us per level, nearly all of it waiting on loads from
+  tables larger than the cache, where today's reverse-time union-find spends about 0.3 us
+  per unit; the aim was 2x.
 
 References
 ----------
