@@ -80,17 +80,11 @@ def main() -> None:
           f"{'x today':>8s} {'S_max':>7s} {'snap-off':>8s} {'by (c)':>6s} {'levels':>7s} "
           f"{'trap steps':>10s} {'1st':>6s}")
     for label, nw, g in (("unit", net, geo), ("merged", merged, geo_m)):
-        first = []
+        t_first = np.inf
         for _ in range(3):                   # a fresh copy carries no engine tables
             g_new = pickle.loads(pickle.dumps(g))
-            t0 = time.perf_counter()
-            imbibition(nw, cooperative="all", geometry=g_new)
-            first.append(time.perf_counter() - t0)
-        t_today = best(lambda nw=nw: imbibition(nw), a.repeat)[1]
-        print(f"{label}: first run on a geometry (engine tables built) {min(first):.4f} s "
-              f"= {min(first) / t_today:.0f} x today's primary imbibition "
-              f"({t_today:.4f} s), {min(first) / (t_geo if label == 'unit' else t_geo_m):.2f} "
-              f"x the geometry")
+            t_first = min(t_first, best(lambda nw=nw, g_new=g_new: imbibition(
+                nw, cooperative="all", geometry=g_new), 1)[1])
         dr = drainage(nw)
         for proc, init in (("primary", None), ("main", dr)):
             runs = {"today": lambda nw=nw, init=init: imbibition(nw, initial=init)}
@@ -100,6 +94,10 @@ def main() -> None:
             for mech in ("c", "d", "all"):             # a run that grows its start's tree
                 runs[mech + " 1st"] = lambda run=runs[mech], g=g: fresh(run, g)
             t, out = rounds(runs, a.repeat)
+            if proc == "primary":
+                print(f"{label}: first run on a geometry (engine tables built) {t_first:.4f} s "
+                      f"= {t_first / t['today']:.0f} x today's primary imbibition, "
+                      f"{t_first / (t_geo if label == 'unit' else t_geo_m):.2f} x the geometry")
             print(f"{label:9s} {proc:9s} {'today':10s} {t['today']:9.4f} {1.0:8.2f} "
                   f"{out['today'].s_max:7.3f}")
             for mech in ("c", "d", "all"):

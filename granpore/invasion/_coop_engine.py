@@ -47,13 +47,12 @@ thresholds). After each level, the air neighbours of what changed are checked, o
 of higher level than the pore that filled (or, for a closed throat, its higher-level side):
 a pore is supported only from below, so no other can have lost its support there (trapping
 steps in primary imbibition with (c) at 4000 spheres, with depths for levels: 66k -> 40k).
-Water and trapped air carry level NO_LEVEL, so the
-support test reads one table. A pore that has lost its support passes the check on to its
-neighbours of higher level (a worklist), and the pores left unsupported are resolved
-exactly: each of their pieces is searched breadth first through unsupported pores only,
-until it meets a supported pore (its pores get new levels, breadth first from there) or
-runs out (a trapped piece). Cost: a few checks per event plus the unsupported pores, so the
-run is O(N log N) in practice (the heap).
+Water and trapped air carry level NO_LEVEL, so the support test reads one table. A pore that
+has lost its support passes the check on to its neighbours of higher level (a worklist),
+and the pores left unsupported are resolved exactly: each of their pieces is searched
+breadth first through unsupported pores only, until it meets a supported pore (its pores
+get new levels, breadth first from there) or runs out (a trapped piece). Cost: a few checks
+per event plus the unsupported pores, so the run is O(N log N) in practice (the heap).
 
 Implementation. `cooperative_run` allocates every buffer at its final size (the heap holds
 each candidate once, so nothing grows in the loop) and `_run` works on borrowed views of

@@ -267,7 +267,9 @@ def _engine_tables(geometry: CooperativeGeometry, network: PoreNetwork) -> dict:
     ne = geometry.edge_kappa_max.size
     pe = np.sort(np.repeat(geometry.unit_pore.astype(np.int64), 6) * ne
                  + geometry.edge_id.ravel())
-    pe = pe[np.r_[True, pe[1:] != pe[:-1]]]             # (np.unique, without its hashing)
+    new = np.ones(pe.size, bool)                        # (np.unique, without its hashing)
+    new[1:] = pe[1:] != pe[:-1]
+    pe = pe[new]
     out["pe_ptr"], out["pe"] = _csr(pe // ne, pe % ne, m)
     tu2, tf2 = _throat_sides(geometry, tp)
     out["tu2"], out["tf2"] = tu2.astype(IDX), tf2.astype(IDX)
